@@ -1,0 +1,127 @@
+"""Command-line interface ``torch-awft`` — a thin shell over the library.
+
+Library errors (:class:`~torch_awft.errors.TorchAWFTError`) are printed as one line and give a
+non-zero exit status; with many meshes, a bad one is reported and the others go on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from torch_awft.errors import TorchAWFTError
+
+log = logging.getLogger("torch_awft")
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _add_precompute_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="YAML precompute config (e.g. configs/paper_matching.yaml)")
+    p.add_argument("--cache", help="cache folder (content-addressed .npz files)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes per shape (default 1)")
+    p.add_argument("--k", type=int, help="eigenpairs per operator (overrides the config)")
+    p.add_argument("--frames", choices=["aligned", "reference"], help="frame mode override")
+    p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"])
+
+
+def _config(args: argparse.Namespace):
+    from torch_awft.config import PrecomputeConfig, load_config
+
+    cfg = load_config(args.config) if args.config else PrecomputeConfig()
+    return cfg.replace(k=args.k, frames=args.frames, eigen_method=args.eigen_method)
+
+
+def _progress(iterable, total: int, desc: str, enabled: bool):
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit="shape", file=sys.stderr)
+
+
+def cmd_precompute(args: argparse.Namespace) -> int:
+    from torch_awft.cache import BasesCache
+    from torch_awft.precompute import precompute
+
+    cfg = _config(args)
+    cache = BasesCache(args.cache, dtype=cfg.cache_dtype) if args.cache else None
+    if cache is None:
+        log.warning("no --cache given: results are computed and discarded")
+    failed = 0
+    shown = len(args.meshes) > 1 and not args.quiet
+    for path in _progress(args.meshes, len(args.meshes), "precompute", shown):
+        t = time.perf_counter()
+        try:
+            bases = precompute(path, config=cfg, cache=cache, jobs=args.jobs)
+        except TorchAWFTError as exc:
+            failed += 1
+            print(f"error: {exc}", file=sys.stderr)
+            continue
+        status = "cached" if "cache_path" in bases.meta else "computed"
+        log.info("%s: %s, %d operators x K=%d, N=%d, %.2f s", path, status,
+                 bases.n_operators, bases.k, bases.n_vertices, time.perf_counter() - t)
+    if failed:
+        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+    import trimesh
+
+    from torch_awft.mesh import load_mesh
+    from torch_awft.precompute import precompute
+
+    shape = trimesh.creation.capsule(height=2.0, radius=0.5, count=[24, 24])
+    mesh = load_mesh(shape.vertices, shape.faces, source="<demo capsule>")
+    t = time.perf_counter()
+    bases = precompute(mesh, k=args.k, jobs=1)
+    print(f"demo capsule: N={mesh.n_vertices} vertices, {bases.n_operators} operators, "
+          f"K={bases.k}, {time.perf_counter() - t:.2f} s")
+    for c, ev in zip(bases.configs, bases.evals):
+        print(f"  {c.label:>12}: lambda_2..6 = {np.array2string(ev[1:6], precision=3)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="torch-awft",
+        description="Anisotropic Windowed Fourier Transform for deformable 3D shapes.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0)
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("precompute", help="compute and cache spectral bases of meshes")
+    p.add_argument("meshes", nargs="+", help="mesh files (any format trimesh reads, .mat)")
+    _add_precompute_args(p)
+    p.set_defaults(func=cmd_precompute)
+
+    p = sub.add_parser("demo", help="a small end-to-end run on a built-in shape")
+    p.add_argument("--k", type=int, default=30)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose + 1, 2)
+    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    try:
+        return int(args.func(args) or 0)
+    except TorchAWFTError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

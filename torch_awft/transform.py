@@ -1,0 +1,516 @@
+"""Windowed Fourier transform on (an)isotropic spectral bases: pure tensor functions.
+
+Layer 4 (torch). Implements the WFT/AWFT descriptor of the authors' code (spec §10–§11) in the
+cheaper O(N·K²) form given at the end of spec §10:
+
+.. math::
+
+    \\hat g_k = \\exp(-\\tau S\\,|\\lambda_k - \\lambda_{f_0}|), \\qquad
+    c_j = \\Big(\\sum_k \\hat g_k^2 \\Phi_{jk}^2\\Big)^{1/2}, \\qquad
+    C_f = \\Phi^\\top \\operatorname{diag}(a \\circ f)\\,\\Phi \\quad (K\\times K),
+
+    S_f = \\rho\\,\\operatorname{diag}(1/c)\\,\\Phi\\,\\operatorname{diag}(\\hat g)\\,C_f
+    \\quad (N\\times K), \\qquad \\rho = \\sqrt S,
+
+    P_f(j) = \\sum_k w_k\\,S_f(j,k)^2,\\quad w_k = \\lambda_k^2 / \\textstyle\\sum_m\\lambda_m^2,
+    \\qquad \\text{channel} = P_f / \\|P_f\\|_2 .
+
+No N×N tensor is ever formed: the two products are batched matmuls with K×K right-hand sides,
+evaluated over chunks of vertices so that the temporaries stay bounded.
+
+Shapes (batched form; every function also accepts the unbatched form without the leading B):
+
+- ``evecs``  (B, O, N, K)  eigenvectors Φ, A-orthonormal; zero rows on padded vertices.
+- ``evals``  (B, O, K)     eigenvalues λ ≥ 0, ascending.
+- ``mass``   (B, N)        lumped mass a (0 on padded vertices).
+- ``area``   (B,)          total area S (default ``mass.sum(-1)``).
+- ``f``      (B, N, F)     input functions.
+- ``taus``   (T,)          window scales τ (relative; τ·S is applied).
+- ``mask``   (B, N) bool   valid vertices (optional).
+
+Precision (spec §14.2): the window ĝ, the per-vertex norms c, the TWP sum and the channel norm
+are computed in float64 whatever the working dtype; the working dtype (that of ``evecs``)
+is used for the two large matmuls. The normalised window rows are cast to the working dtype
+only after normalisation, so a window that underflows float32 (ĝ ≈ 1e-100) is harmless.
+
+Channel order of :func:`total_weighted_power` (and of :func:`channel_labels`) is
+τ → operator → function (→ frequency k for coefficient outputs), the authors' order (spec §11).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "DEFAULT_CHUNK_ELEMENTS",
+    "awft_coefficients",
+    "channel_labels",
+    "heat_window",
+    "modulation_matrices",
+    "normalize_channels",
+    "rbf_log_modulation",
+    "total_weighted_power",
+    "translated_windows",
+    "twp_weights",
+]
+
+#: Default bound on the elements of the largest per-chunk temporary (≈128 MB in float64).
+DEFAULT_CHUNK_ELEMENTS = 2**24
+
+
+# ---------------------------------------------------------------------------------------------
+# Small helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def _safe_sqrt(x: Tensor) -> tuple[Tensor, Tensor]:
+    """``(sqrt(x) where x > 0 else 1, x > 0)`` with finite gradients at x = 0."""
+    pos = x > 0
+    return torch.sqrt(torch.where(pos, x, torch.ones_like(x))), pos
+
+
+def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
+    return int(max(1, min(n, max_elements // max(1, per_vertex))))
+
+
+def _check_shapes(evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor | None) -> None:
+    if evecs.ndim != 4:
+        raise ValueError(f"evecs must have shape (B, O, N, K), got {tuple(evecs.shape)}")
+    b, o, n, k = evecs.shape
+    if tuple(evals.shape) != (b, o, k):
+        raise ValueError(
+            f"evals has shape {tuple(evals.shape)}, expected (B, O, K) = {(b, o, k)}"
+        )
+    if tuple(mass.shape) != (b, n):
+        raise ValueError(f"mass has shape {tuple(mass.shape)}, expected (B, N) = {(b, n)}")
+    if f is not None and (f.ndim != 3 or f.shape[0] != b or f.shape[1] != n):
+        raise ValueError(f"f has shape {tuple(f.shape)}, expected (B, N, F) with B={b}, N={n}")
+    if not evecs.is_floating_point():
+        raise TypeError(f"evecs must be a floating tensor, got {evecs.dtype}")
+
+
+def _batchify(
+    evecs: Tensor, evals: Tensor, mass: Tensor, area: Tensor | float | None,
+    f: Tensor | None, mask: Tensor | None,
+) -> tuple[bool, Tensor, Tensor, Tensor, Tensor | None, Tensor | None, Tensor | None]:
+    """Add the batch axis to unbatched inputs ``evecs (O, N, K)``; report whether it did."""
+    if evecs.ndim == 3:
+        evecs, evals, mass = evecs[None], evals[None], mass[None]
+        if area is not None:
+            area = torch.as_tensor(area).reshape(1)
+        if f is not None:
+            if f.ndim == 1:
+                f = f[:, None]
+            f = f[None]
+        if mask is not None:
+            mask = mask[None]
+        squeeze = True
+    else:
+        squeeze = False
+        if area is not None:
+            area = torch.as_tensor(area)
+            if area.ndim == 0:
+                area = area.reshape(1).expand(evecs.shape[0])
+    return squeeze, evecs, evals, mass, area, f, mask  # type: ignore[return-value]
+
+
+def _area64(mass: Tensor, area: Tensor | None) -> Tensor:
+    if area is None:
+        return mass.to(torch.float64).sum(-1)
+    return torch.as_tensor(area, device=mass.device).to(torch.float64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Window
+# ---------------------------------------------------------------------------------------------
+
+
+def heat_window(
+    evals: Tensor, area: Tensor, taus: Tensor, freq0: int = 0,
+    log_modulation: Tensor | None = None,
+) -> Tensor:
+    """Spectral window ĝ of spec §10 step 1 / §11, in float64.
+
+    Parameters
+    ----------
+    evals : Tensor of shape (B, O, K)
+        Eigenvalues λ of each operator (the window uses the operator's own eigenvalues).
+    area : Tensor of shape (B,)
+        Total area S (τ^abs = τ·S, all operators share the mass matrix).
+    taus : Tensor of shape (T,)
+        Relative window scales τ.
+    freq0 : int
+        0-based index of the centre frequency λ_{f0} (the authors' ``freqs0 = 1`` is 0 here).
+    log_modulation : Tensor broadcastable to (B, O, T, K), optional
+        Added to the exponent: ĝ = exp(−τ S |λ − λ_{f0}| + log_modulation) (learnable windows).
+
+    Returns
+    -------
+    Tensor of shape (B, O, T, K), float64
+        ``exp(-taus[t] * area[b] * |evals[b, o, :] - evals[b, o, freq0]|)``.
+    """
+    lam = evals.to(torch.float64)
+    k = lam.shape[-1]
+    if not -k <= freq0 < k:
+        raise ValueError(f"freq0={freq0} out of range for K={k} eigenpairs")
+    dlam = (lam - lam[..., freq0 : freq0 + 1]).abs()  # (B, O, K)
+    tau_abs = taus.to(torch.float64)[None, :] * area.to(torch.float64)[:, None]  # (B, T)
+    expo = -tau_abs[:, None, :, None] * dlam[:, :, None, :]  # (B, O, T, K)
+    if log_modulation is not None:
+        expo = expo + log_modulation.to(torch.float64)
+    return torch.exp(expo)
+
+
+def rbf_log_modulation(
+    evals: Tensor, area: Tensor, weights: Tensor, freq0: int = 0, width: float | None = None,
+) -> Tensor:
+    """Log-domain modulation of a learnable window: a sum of Gaussian bumps in eigenvalue.
+
+    ``log_mod[b,o,t,k] = Σ_j weights[t,j] · exp(−(x_k − μ_j)² / (2σ²))`` with the
+    Weyl-normalised eigenvalue ``x_k = S·|λ_k − λ_{f0}| / (4π K)`` (≈ k/K on any surface, so the
+    same weights mean the same thing on shapes of any size), centres ``μ_j = j/(J−1)`` on [0, 1]
+    and width ``σ = 1/(J−1)`` (or ``width``). ``weights = 0`` gives the plain heat window.
+
+    Parameters
+    ----------
+    evals : Tensor of shape (B, O, K)
+    area : Tensor of shape (B,)
+    weights : Tensor of shape (T, J)
+        One row of J bump weights per window scale.
+
+    Returns
+    -------
+    Tensor of shape (B, O, T, K), float64
+    """
+    lam = evals.to(torch.float64)
+    k = lam.shape[-1]
+    j = weights.shape[-1]
+    x = area.to(torch.float64)[:, None, None] * (lam - lam[..., freq0 : freq0 + 1]).abs()
+    x = x / (4.0 * math.pi * k)  # (B, O, K)
+    mu = torch.linspace(0.0, 1.0, j, dtype=torch.float64, device=lam.device)
+    sigma = width if width is not None else 1.0 / max(1, j - 1)
+    basis = torch.exp(-((x[..., None] - mu) ** 2) / (2.0 * sigma**2))  # (B, O, K, J)
+    w = weights.to(torch.float64)
+    return torch.einsum("bokj,tj->botk", basis, w)
+
+
+def twp_weights(evals: Tensor) -> Tensor:
+    """TWP weights ``w_k = λ_k² / Σ_m λ_m²`` over the given K pairs, float64, (..., K)."""
+    lam2 = evals.to(torch.float64) ** 2
+    tot = lam2.sum(-1, keepdim=True)
+    return lam2 / torch.where(tot > 0, tot, torch.ones_like(tot))
+
+
+# ---------------------------------------------------------------------------------------------
+# The two products
+# ---------------------------------------------------------------------------------------------
+
+
+def modulation_matrices(
+    evecs: Tensor, mass: Tensor, f: Tensor, chunk_size: int | None = None,
+    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS, flat: bool = False,
+) -> Tensor:
+    """``C_f = Φᵀ diag(a ∘ f) Φ`` for every operator and function, accumulated over vertex chunks.
+
+    Parameters
+    ----------
+    evecs : Tensor of shape (B, O, N, K)
+    mass : Tensor of shape (B, N)
+    f : Tensor of shape (B, N, F)
+    chunk_size : int, optional
+        Vertices per chunk (default: bounded by ``max_chunk_elements`` for the (B,O,n,F,K)
+        temporary).
+    flat : bool
+        Return the layout (B, O, K, F·K) with ``[k, f*K + l] = C_f[k, l]`` (used internally).
+
+    Returns
+    -------
+    Tensor of shape (B, O, F, K, K), dtype of ``evecs`` (symmetric in the last two axes)
+    """
+    b, o, n, k = evecs.shape
+    nf = f.shape[-1]
+    af = (mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype))  # (B, N, F)
+    if chunk_size is None:
+        chunk_size = _default_chunk(n, b * o * nf * k, max_chunk_elements)
+    acc: Tensor | None = None
+    for s in range(0, n, chunk_size):
+        phi = evecs[:, :, s : s + chunk_size]  # (B, O, n, K)
+        x = phi[:, :, :, None, :] * af[:, None, s : s + chunk_size, :, None]  # (B, O, n, F, K)
+        part = phi.transpose(-1, -2) @ x.reshape(b, o, phi.shape[2], nf * k)  # (B, O, K, F*K)
+        acc = part if acc is None else acc + part
+    if acc is None:  # N == 0
+        acc = evecs.new_zeros(b, o, k, nf * k)
+    if flat:
+        return acc
+    return acc.reshape(b, o, k, nf, k).permute(0, 1, 3, 2, 4)
+
+
+def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> Tensor:
+    """Rows of the normalised translated windows ``ρ · diag(1/c) Φ diag(ĝ)``, in float64.
+
+    Row j is the spectral representation of the window translated to vertex j, divided by its
+    A-norm ``c_j = (Σ_k ĝ_k² Φ_jk²)^{1/2}``. Rows with ``c_j = 0`` (padded vertices) are 0.
+
+    Parameters
+    ----------
+    evecs : Tensor of shape (B, O, n, K)
+    window : Tensor of shape (B, O, T, K)
+    rho : Tensor of shape (B,), optional
+        Global factor ρ = √S (omitted when None).
+
+    Returns
+    -------
+    Tensor of shape (B, O, T, n, K), float64
+    """
+    g = evecs.to(torch.float64)[:, :, None, :, :] * window.to(torch.float64)[:, :, :, None, :]
+    c, pos = _safe_sqrt((g * g).sum(-1, keepdim=True))  # (B, O, T, n, 1)
+    scale = torch.where(pos, 1.0 / c, torch.zeros_like(c))
+    if rho is not None:
+        scale = scale * rho.to(torch.float64)[:, None, None, None, None]
+    return g * scale
+
+
+def _coefficient_chunks(
+    evecs: Tensor, window: Tensor, rho: Tensor, cflat: Tensor, chunk_size: int,
+    fn: Callable[[Tensor], Tensor], checkpoint: bool,
+) -> list[Tensor]:
+    """Apply ``fn`` to each vertex chunk of the coefficients S, shape (B, O, T, n, F, K)."""
+    b, o, n, k = evecs.shape
+    t = window.shape[2]
+    nf = cflat.shape[-1] // k
+
+    def one(phi: Tensor, window: Tensor, rho: Tensor, cflat: Tensor) -> Tensor:
+        rows = translated_windows(phi, window, rho).to(evecs.dtype)  # (B, O, T, n, K)
+        m = phi.shape[2]
+        s = rows.reshape(b, o, t * m, k) @ cflat  # (B, O, T*n, F*K)
+        return fn(s.reshape(b, o, t, m, nf, k))
+
+    out = []
+    for s0 in range(0, n, chunk_size):
+        phi = evecs[:, :, s0 : s0 + chunk_size]
+        if checkpoint and torch.is_grad_enabled():
+            from torch.utils.checkpoint import checkpoint as _ckpt
+
+            out.append(_ckpt(one, phi, window, rho, cflat, use_reentrant=False))
+        else:
+            out.append(one(phi, window, rho, cflat))
+    return out
+
+
+def _prepare(
+    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor, taus: Tensor | Sequence[float] | None,
+    area: Tensor | float | None, mask: Tensor | None, freq0: int, window: Tensor | None,
+) -> tuple[bool, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor | None, Tensor]:
+    squeeze, evecs, evals, mass, area, f, mask = _batchify(evecs, evals, mass, area, f, mask)
+    _check_shapes(evecs, evals, mass, f)
+    if mask is not None:
+        if tuple(mask.shape) != tuple(mass.shape):
+            raise ValueError(f"mask has shape {tuple(mask.shape)}, expected {tuple(mass.shape)}")
+        mask = mask.to(torch.bool)
+        mass = mass * mask.to(mass.dtype)  # masked vertices drop out of C_f and of S
+    area64 = _area64(mass, area)  # (B,)
+    if window is None:
+        if taus is None:
+            raise ValueError("give either taus or a precomputed window")
+        taus_t = torch.as_tensor(taus, dtype=torch.float64, device=evecs.device).reshape(-1)
+        window = heat_window(evals, area64, taus_t, freq0)
+    else:
+        b, o, _, k = evecs.shape
+        if window.ndim != 4 or window.shape[0] != b or window.shape[1] != o or window.shape[3] != k:
+            raise ValueError(
+                f"window has shape {tuple(window.shape)}, expected (B, O, T, K) with "
+                f"B={b}, O={o}, K={k}"
+            )
+    return squeeze, evecs, evals, mass, f, window, mask, area64
+
+
+def awft_coefficients(
+    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor,
+    taus: Tensor | Sequence[float] | None = None, area: Tensor | float | None = None, *,
+    mask: Tensor | None = None, freq0: int = 0, window: Tensor | None = None,
+    chunk_size: int | None = None, max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    checkpoint: bool = False,
+) -> Tensor:
+    """Windowed Fourier coefficients ``S[b,o,t,f,j,k] = ρ ⟨f φ_k, g_{t,j}⟩_A`` (spec §10 step 4).
+
+    Parameters
+    ----------
+    evecs : Tensor of shape (B, O, N, K)
+    evals : Tensor of shape (B, O, K)
+    mass : Tensor of shape (B, N)
+    f : Tensor of shape (B, N, F)
+    taus : Tensor or sequence of shape (T,)
+        Window scales (ignored when ``window`` is given).
+    area : Tensor of shape (B,) or float, optional
+        Total area S (default ``mass.sum(-1)`` over valid vertices).
+    mask : Tensor of shape (B, N), bool, optional
+        Valid vertices; the others get zero mass (they drop out of C_f) and zero output.
+    freq0 : int
+        0-based centre frequency of the window (default 0 = λ₁ ≈ 0, the authors' setting).
+    window : Tensor of shape (B, O, T, K), optional
+        A precomputed window ĝ (e.g. a learnable one); overrides ``taus``.
+    chunk_size : int, optional
+        Vertices per chunk (default from ``max_chunk_elements``).
+    checkpoint : bool
+        Recompute each chunk in the backward pass instead of storing it (bounded memory when
+        differentiating).
+
+    Returns
+    -------
+    Tensor of shape (B, O, T, F, N, K), dtype of ``evecs`` (no leading B for unbatched input)
+    """
+    squeeze, evecs, evals, mass, f, window, mask, area64 = _prepare(
+        evecs, evals, mass, f, taus, area, mask, freq0, window
+    )
+    b, o, n, k = evecs.shape
+    t, nf = window.shape[2], f.shape[-1]
+    cflat = modulation_matrices(evecs, mass, f, chunk_size, max_chunk_elements, flat=True)
+    if chunk_size is None:
+        chunk_size = _default_chunk(n, b * o * t * nf * k, max_chunk_elements)
+    rho = torch.sqrt(area64)
+    chunks = _coefficient_chunks(
+        evecs, window, rho, cflat, chunk_size, lambda s: s, checkpoint
+    )  # (B, O, T, n, F, K)
+    s = torch.cat(chunks, dim=3) if chunks else evecs.new_zeros(b, o, t, 0, nf, k)
+    s = s.permute(0, 1, 2, 4, 3, 5)  # (B, O, T, F, N, K)
+    if mask is not None:
+        s = s * mask[:, None, None, None, :, None].to(s.dtype)
+    return s[0] if squeeze else s
+
+
+def normalize_channels(x: Tensor, mask: Tensor | None = None, dim: int = -2) -> Tensor:
+    """Divide every channel by its Euclidean norm over vertices, accumulated in float64.
+
+    Parameters
+    ----------
+    x : Tensor, e.g. of shape (B, N, C)
+        Values; any floating dtype (the result keeps it unless x is float64 already).
+    mask : Tensor of shape (B, N), bool, optional
+        Valid vertices; masked-out entries are set to 0 and excluded from the norm.
+    dim : int
+        The vertex axis.
+
+    Returns
+    -------
+    Tensor like ``x``
+        Channels of zero norm stay 0 (no division by zero, finite gradients).
+    """
+    x64 = x.to(torch.float64)
+    if mask is not None:
+        shape = [1] * x.ndim
+        dim_ = dim % x.ndim
+        shape[0], shape[dim_] = mask.shape[0], mask.shape[1]
+        x64 = x64 * mask.reshape(shape).to(torch.float64)
+    nrm, pos = _safe_sqrt((x64 * x64).sum(dim, keepdim=True))
+    return torch.where(pos, x64 / nrm, torch.zeros_like(x64)).to(x.dtype)
+
+
+def total_weighted_power(
+    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor,
+    taus: Tensor | Sequence[float] | None = None, area: Tensor | float | None = None, *,
+    mask: Tensor | None = None, freq0: int = 0, window: Tensor | None = None,
+    normalize: bool = True, chunk_size: int | None = None,
+    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS, checkpoint: bool = False,
+) -> Tensor:
+    """AWFT descriptor: total weighted power of the windowed Fourier coefficients (spec §10–§11).
+
+    ``P[b, j, (t, o, f)] = Σ_k w_k S[b,o,t,f,j,k]²`` with ``w = λ²/‖λ‖²`` of operator o,
+    optionally divided by its Euclidean norm over the (valid) vertices. The coefficients are
+    never materialised as a whole: each vertex chunk is reduced over k at once.
+
+    Parameters
+    ----------
+    Same as :func:`awft_coefficients`, plus
+
+    normalize : bool
+        Divide each channel by its L2 norm over vertices (the authors' final step, spec §10.6),
+        accumulated in float64; zero channels stay zero.
+
+    Returns
+    -------
+    Tensor of shape (B, N, C), C = T·O·F, dtype of ``evecs``
+        Channel ``c = (t·O + o)·F + f`` (τ → operator → function). Padded / masked-out
+        vertices are 0. Unbatched input gives (N, C).
+    """
+    squeeze, evecs, evals, mass, f, window, mask, area64 = _prepare(
+        evecs, evals, mass, f, taus, area, mask, freq0, window
+    )
+    b, o, n, k = evecs.shape
+    t, nf = window.shape[2], f.shape[-1]
+    cflat = modulation_matrices(evecs, mass, f, chunk_size, max_chunk_elements, flat=True)
+    # fold √w into the right-hand side: Σ_k w_k (G C)_k² = Σ_k ((G C) diag(√w))_k²
+    sqrt_w = torch.sqrt(twp_weights(evals)).to(evecs.dtype)  # (B, O, K)
+    cflat = (cflat.reshape(b, o, k, nf, k) * sqrt_w[:, :, None, None, :]).reshape(b, o, k, nf * k)
+    if chunk_size is None:
+        chunk_size = _default_chunk(n, b * o * t * nf * k, max_chunk_elements)
+    rho = torch.sqrt(area64)
+
+    def reduce(s: Tensor) -> Tensor:  # (B, O, T, n, F, K) -> (B, n, T, O, F) float64
+        s64 = s.to(torch.float64)
+        return (s64 * s64).sum(-1).permute(0, 3, 2, 1, 4)
+
+    chunks = _coefficient_chunks(evecs, window, rho, cflat, chunk_size, reduce, checkpoint)
+    p = torch.cat(chunks, dim=1) if chunks else evecs.new_zeros(b, 0, t, o, nf, dtype=torch.float64)
+    p = p.reshape(b, n, t * o * nf)
+    if mask is not None:
+        p = p * mask[:, :, None].to(p.dtype)
+    if normalize:
+        p = normalize_channels(p, mask, dim=1)
+    p = p.to(evecs.dtype)
+    return p[0] if squeeze else p
+
+
+# ---------------------------------------------------------------------------------------------
+# Channel labels
+# ---------------------------------------------------------------------------------------------
+
+
+def channel_labels(
+    taus: Sequence[float] | Tensor, configs: Sequence[Any],
+    function_names: Sequence[str] | int, n_freq: int | None = None, freq0: int = 0,
+) -> list[dict[str, Any]]:
+    """One dict per output channel, in output order τ → operator → function (→ k).
+
+    Parameters
+    ----------
+    taus : sequence of float, length T
+    configs : sequence of OperatorConfig or (alpha, theta) pairs, length O (θ in radians)
+    function_names : sequence of str, length F, or an int F (names ``"f0"``, ``"f1"``, ...)
+    n_freq : int, optional
+        For coefficient outputs: K' frequencies per (τ, operator, function); adds key ``k``.
+
+    Returns
+    -------
+    list of dict
+        Keys ``index, tau, alpha, theta, theta_deg, isotropic, function, freq0, name``
+        (and ``k``).
+    """
+    if isinstance(function_names, int):
+        function_names = [f"f{i}" for i in range(function_names)]
+    taus_l = [float(x) for x in torch.as_tensor(taus, dtype=torch.float64).reshape(-1).tolist()]
+    out: list[dict[str, Any]] = []
+    ks: list[int | None] = list(range(n_freq)) if n_freq is not None else [None]
+    for tau in taus_l:
+        for cfg in configs:
+            alpha, theta = float(cfg[0]), float(cfg[1])
+            iso = alpha == 0.0
+            op = "iso" if iso else f"a{alpha:g}_t{math.degrees(theta):g}"
+            for fname in function_names:
+                for kk in ks:
+                    d: dict[str, Any] = {
+                        "index": len(out), "tau": tau, "alpha": alpha, "theta": theta,
+                        "theta_deg": math.degrees(theta), "isotropic": iso,
+                        "function": str(fname), "freq0": freq0,
+                    }
+                    name = f"tau{tau:g}/{op}/{fname}"
+                    if kk is not None:
+                        d["k"] = kk
+                        name += f"/k{kk}"
+                    d["name"] = name
+                    out.append(d)
+    return out
