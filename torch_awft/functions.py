@@ -670,10 +670,10 @@ def wks(
             e = np.linspace(a, b, n_e)
     elif mode == "aubry_code":
         var = 6.0 if variance is None else float(variance)
-        grid = _wks_code_grid(lam, max(int(n_energies), 2), var)
+        grid = _wks_code_grid(lam, int(n_energies) if energies is None else 2, var)
         log_e = grid.log_evals
         if energies is None:
-            e, sigma = grid.energies[: int(n_energies)], grid.sigma
+            e, sigma = grid.energies, grid.sigma
     else:
         raise ValueError(f"mode must be 'paper' or 'aubry_code', got {mode!r}")
     if energies is not None:
@@ -900,17 +900,17 @@ def coordinates(vertices: ArrayLike) -> NDArray[np.float64]:
 def normal_components(normals: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
     """Vertex normals as input functions ``normal1..3``: (N, 3) float64.
 
-    Accepts (N, 3) or the authors' (3, N) layout (``curvature.npz['Normal']``); a (3, N) array
-    is transposed when ``n`` is given and equals N ≠ 3, or when N ≠ 3 and the first axis is 3
-    and the second is not.
+    Accepts (N, 3) or the authors' (3, N) layout (``curvature.npz['Normal']``, transposed);
+    ``n``, if given, is the expected N.
     """
     nv = np.array(normals, dtype=np.float64)
-    if nv.ndim != 2 or 3 not in nv.shape:
-        raise ValueError(f"normals must have shape (N, 3), got {nv.shape}")
-    if nv.shape[1] != 3 or (n is not None and nv.shape[0] != n and nv.shape == (3, n)):
+    if nv.ndim == 2 and nv.shape[1] != 3 and nv.shape[0] == 3:
         nv = nv.T
-    if nv.shape[1] != 3 or (n is not None and nv.shape[0] != n):
-        raise ValueError(f"normals must have shape (N, 3) = ({n}, 3), got {np.shape(normals)}")
+    elif nv.ndim == 2 and n is not None and nv.shape == (3, n) and n != 3:
+        nv = nv.T
+    if nv.ndim != 2 or nv.shape[1] != 3 or (n is not None and nv.shape[0] != n):
+        want = "(N, 3)" if n is None else f"({n}, 3)"
+        raise ValueError(f"normals must have shape {want} or (3, N), got {np.shape(normals)}")
     return np.ascontiguousarray(nv)
 
 
