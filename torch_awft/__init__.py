@@ -1,17 +1,59 @@
-"""torch_awft: the Anisotropic Windowed Fourier Transform for deformable 3D shapes."""
+"""torch_awft: the Anisotropic Windowed Fourier Transform for deformable 3D shapes.
+
+Geometry core (numpy/scipy, no torch import): :func:`load_mesh` → :func:`precompute` →
+:class:`SpectralBases`.  The torch side (``AWFTLayer``, descriptor presets) is imported lazily
+so that ``import torch_awft`` stays light for the geometry core.
+"""
 
 from torch_awft.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.cache import BasesCache
+from torch_awft.config import PrecomputeConfig, load_config
+from torch_awft.curvature import PrincipalCurvature, principal_curvature
 from torch_awft.errors import CacheError, ConfigError, MeshError, SolverError, TorchAWFTError
+from torch_awft.functions import FUNCTION_NAMES, input_functions
+from torch_awft.mesh import Mesh, MeshReport, MeshWarning, load_mesh, orient_faces, validate_mesh
+from torch_awft.precompute import operator_configs, precompute
 
 __version__ = "0.1.0"
 
+_LAZY = {
+    "AWFTLayer": "torch_awft.layer",
+    "BatchedBases": "torch_awft.layer",
+    "collate_bases": "torch_awft.layer",
+}
+
+
+def __getattr__(name):  # PEP 562: torch only when the layer is asked for
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'torch_awft' has no attribute {name!r}")
+
+
 __all__ = [
+    "FUNCTION_NAMES",
+    "BasesCache",
     "CacheError",
     "ConfigError",
+    "Mesh",
     "MeshError",
+    "MeshReport",
+    "MeshWarning",
     "OperatorConfig",
+    "PrecomputeConfig",
+    "PrincipalCurvature",
     "SolverError",
     "SpectralBases",
     "TorchAWFTError",
     "canonical_config",
+    "input_functions",
+    "load_config",
+    "load_mesh",
+    "operator_configs",
+    "orient_faces",
+    "precompute",
+    "principal_curvature",
+    "validate_mesh",
+    *_LAZY,
 ]

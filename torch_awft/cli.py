@@ -63,8 +63,9 @@ def cmd_precompute(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             continue
         status = "cached" if "cache_path" in bases.meta else "computed"
-        log.info("%s: %s, %d operators x K=%d, N=%d, %.2f s", path, status,
-                 bases.n_operators, bases.k, bases.n_vertices, time.perf_counter() - t)
+        if not args.quiet:
+            print(f"{path}: {status}, {bases.n_operators} operators x K={bases.k}, "
+                  f"N={bases.n_vertices}, {time.perf_counter() - t:.2f} s")
     if failed:
         print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
     return 1 if failed else 0

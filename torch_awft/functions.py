@@ -315,9 +315,7 @@ class WKSGrid(NamedTuple):
     sigma: float
 
 
-def _wks_code_grid(
-    lam: NDArray[np.float64], n_energies: int, variance: float
-) -> WKSGrid:
+def _wks_code_grid(lam: NDArray[np.float64], n_energies: int, variance: float) -> WKSGrid:
     """Aubry's ``compute_WKS`` / the authors' 3-argument ``calc_WKS`` grid on eigenvalues ``lam``.
 
     ℓ_k = log max(λ_k, 1e-6) for every k, e = linspace(ℓ₂, max ℓ / 1.02, M), σ = variance·(e₂−e₁).
@@ -600,6 +598,7 @@ def wks(
     mass: ArrayLike | None = None,
     n_energies: int = 100,
     variance: float | None = None,
+    sigma: float | None = None,
     mode: Literal["paper", "aubry_code"] = "paper",
     n_eig: int | None = 300,
 ) -> NDArray[np.float64]:
@@ -609,16 +608,19 @@ def wks(
     ``G_e(λ) = exp(-(e − log λ)² / (2σ²))``.
 
     ``mode="paper"`` (default, open choice of protocols §3.4): sum over k ≥ 2 with λ_k > 0;
-    δ = (log λ_max − log λ₂)/M, σ = 7δ (``variance`` = 7), energies uniform from
-    log λ₂ + 2σ to log λ_max − 2σ (needs M > 4·variance).
+    δ = (log λ_max − log λ₂)/M, σ = 7δ (``variance`` = 7), M = ``n_energies`` energies uniform
+    from log λ₂ + 2σ to log λ_max − 2σ (needs M > 4·variance).
     ``mode="aubry_code"``: Aubry's public code, the recipe of the authors' ``calc_WKS``: all K
-    eigenpairs with ℓ_k = log max(λ_k, 1e-6), e uniform on [ℓ₂, max ℓ / 1.02], σ = 6× the
-    spacing (``variance`` = 6).  Explicit ``energies`` replace the uniform grid; σ is then
-    ``variance``·δ (paper) or ``variance``·(e₂ − e₁) (aubry_code).
+    eigenpairs with ℓ_k = log max(λ_k, 1e-6), e = linspace(ℓ₂, max ℓ / 1.02, M), σ = 6× the
+    spacing of e (``variance`` = 6).
+
+    Explicit ``energies`` only change where the WKS is evaluated: σ is still the one of the
+    default M-point grid, unless ``sigma`` (absolute, in log-energy) is given.
 
     With ``mass`` the eigenpairs are converted to unit area first (λ̃ = S λ, φ̃ = √S φ): the
-    energies are then unit-area log-energies, the paper-mode output is scale-invariant, and every
-    column integrates to 1 against the unit-area mass ``mass / S``.
+    energies are then unit-area log-energies, the output with the default grid is
+    scale-invariant (both modes), and every column integrates to 1 against the unit-area mass
+    ``mass / S``.
 
     Parameters
     ----------
@@ -626,14 +628,16 @@ def wks(
         Eigenvalues, ascending.
     evecs : (N, K) float32 or float64
         A-orthonormal eigenvectors.
-    energies : (M,) float64, optional
-        Log-energies e.
+    energies : (E,) float64, optional
+        Log-energies e at which to evaluate; default: the recipe's M-point grid.
     mass : (N,) float64, optional
         Lumped mass; switches on the unit-area convention.
     n_energies : int
-        Number of default energies M.
+        Number M of grid energies.
     variance : float, optional
-        σ in units of δ (paper, default 7) or of the energy spacing (aubry_code, default 6).
+        σ in units of δ (paper, default 7) or of the grid spacing (aubry_code, default 6).
+    sigma : float, optional
+        Absolute Gaussian width; overrides ``variance``.
     mode : {"paper", "aubry_code"}
         Recipe, see above.
     n_eig : int or None
@@ -641,13 +645,16 @@ def wks(
 
     Returns
     -------
-    (N, M) float64
+    (N, E) float64, E = M for the default grid
     """
     lam, phi, m = _as_spectrum(evals, evecs, mass)
     k = _n_used(lam.shape[0], n_eig)
     lam, phi = _unit_area(lam[:k], phi[:, :k], m)
+    n_e = int(n_energies)
     if mode == "paper":
         var = 7.0 if variance is None else float(variance)
+        if n_e < 1:
+            raise ValueError(f"n_energies must be >= 1, got {n_energies}")
         keep = np.zeros(lam.shape[0], dtype=bool)
         keep[1:] = lam[1:] > 0
         if not keep.any():
@@ -655,36 +662,33 @@ def wks(
         lam, phi = lam[keep], phi[:, keep]
         log_e = np.log(lam)
         lo, hi = float(log_e[0]), float(log_e[-1])
-        n_e = int(n_energies) if energies is None else np.size(energies)
-        if n_e < 1:
-            raise ValueError(f"n_energies must be >= 1, got {n_energies}")
-        delta = (hi - lo) / n_e
-        sigma = var * delta
+        width = var * (hi - lo) / n_e
+        grid_e = None
         if energies is None:
-            a, b = lo + 2.0 * sigma, hi - 2.0 * sigma
+            a, b = lo + 2.0 * width, hi - 2.0 * width
             if not a < b:
                 raise ValueError(
                     f"paper WKS recipe needs n_energies > 4*variance ({4 * var:g}) and "
                     f"λ_max > λ₂; got n_energies = {n_e}"
                 )
-            e = np.linspace(a, b, n_e)
+            grid_e = np.linspace(a, b, n_e)
     elif mode == "aubry_code":
         var = 6.0 if variance is None else float(variance)
-        grid = _wks_code_grid(lam, int(n_energies) if energies is None else 2, var)
-        log_e = grid.log_evals
-        if energies is None:
-            e, sigma = grid.energies, grid.sigma
+        grid = _wks_code_grid(lam, n_e, var)
+        log_e, grid_e, width = grid.log_evals, grid.energies, grid.sigma
     else:
         raise ValueError(f"mode must be 'paper' or 'aubry_code', got {mode!r}")
-    if energies is not None:
+    if energies is None:
+        e = grid_e
+    else:
         e = np.atleast_1d(np.asarray(energies, dtype=np.float64))
         if e.ndim != 1 or not np.all(np.isfinite(e)):
             raise ValueError("energies must be a 1-D array of finite values")
-        if mode == "aubry_code":
-            sigma = var * float(e[1] - e[0]) if e.shape[0] >= 2 else float("nan")
-    if not (sigma > 0 and math.isfinite(sigma)):
-        raise ValueError(f"WKS width sigma must be finite and > 0, got {sigma}")
-    return _wks_from_grid(phi**2, log_e, e, sigma, stable=True)
+    if sigma is not None:
+        width = float(sigma)
+    if not (width > 0 and math.isfinite(width)):
+        raise ValueError(f"WKS width sigma must be finite and > 0, got {width}")
+    return _wks_from_grid(phi**2, log_e, e, width, stable=True)
 
 
 def cubic_bspline(t: ArrayLike) -> NDArray[np.float64]:
@@ -823,9 +827,7 @@ def _as_curvatures(
     return a, b
 
 
-def shape_index(
-    kmin: ArrayLike, kmax: ArrayLike, *, parity: bool = False
-) -> NDArray[np.float64]:
+def shape_index(kmin: ArrayLike, kmax: ArrayLike, *, parity: bool = False) -> NDArray[np.float64]:
     """Shape index with the authors' sign (spec §9.4).
 
     ``SI = −(2/π) atan((κ_max + κ_min)/(κ_max − κ_min))`` in [−1, 1], computed from
@@ -924,8 +926,19 @@ _N_WKS = 100
 
 #: Fixed (non-indexed) names of :func:`input_functions`, in the authors' spelling.
 FUNCTION_NAMES: tuple[str, ...] = (
-    "Constant", "Fiedler", "ShapeIndex", "HKS", "WKS", "Cmean", "Cgauss",
-    "normal1", "normal2", "normal3", "x", "y", "z",
+    "Constant",
+    "Fiedler",
+    "ShapeIndex",
+    "HKS",
+    "WKS",
+    "Cmean",
+    "Cgauss",
+    "normal1",
+    "normal2",
+    "normal3",
+    "x",
+    "y",
+    "z",
 )
 
 _ALIASES: dict[str, str] = {n.lower(): n for n in FUNCTION_NAMES}
@@ -942,7 +955,8 @@ _INDEXED = re.compile(r"^(geovec|hks:|wks:)\s*(\d+)$")
 
 def _valid_names_message() -> str:
     return (
-        f"geovec1..geovec{_N_GEOVEC}, " + ", ".join(FUNCTION_NAMES)
+        f"geovec1..geovec{_N_GEOVEC}, "
+        + ", ".join(FUNCTION_NAMES)
         + f", hks:1..hks:{_N_HKS}, wks:1..wks:{_N_WKS} (case-insensitive; aliases "
         "shape_index, mean_curvature, gaussian_curvature)"
     )
@@ -961,9 +975,7 @@ def _parse_name(name: object) -> tuple[str, int]:
         limit = {"geovec": _N_GEOVEC, "hks:": _N_HKS, "wks:": _N_WKS}[kind]
         if 1 <= idx <= limit:
             return kind, idx
-    raise ConfigError(
-        f"unknown input function {name!r}; valid names: {_valid_names_message()}"
-    )
+    raise ConfigError(f"unknown input function {name!r}; valid names: {_valid_names_message()}")
 
 
 def input_functions(
@@ -1042,8 +1054,9 @@ def input_functions(
     sizes: dict[str, int] = {}
     spec = None
     if any(k in spectral for k, _ in parsed):
-        need("evals, evecs and mass", next(k for k, _ in parsed if k in spectral),
-             evals, evecs, mass)
+        need(
+            "evals, evecs and mass", next(k for k, _ in parsed if k in spectral), evals, evecs, mass
+        )
     if evals is not None and evecs is not None and mass is not None:
         spec = _as_spectrum(evals, evecs, mass)
         sizes["evecs/mass"] = spec[1].shape[0]
@@ -1066,7 +1079,9 @@ def input_functions(
         nrm = normal_components(normals, next(iter(sizes.values()), None))
         sizes["normals"] = nrm.shape[0]
     if not sizes:
-        raise ValueError("input_functions needs at least one of evecs, kmin/kmax, vertices, normals")
+        raise ValueError(
+            "input_functions needs at least one of evecs/mass, kmin/kmax, vertices, normals"
+        )
     if len(set(sizes.values())) > 1:
         raise ValueError(f"inconsistent numbers of vertices: {sizes}")
     n = next(iter(sizes.values()))

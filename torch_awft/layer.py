@@ -46,7 +46,9 @@ def _canon(op: Any) -> OperatorConfig:
     return canonical_config(alpha, theta)
 
 
-def _find_operators(configs: Sequence[OperatorConfig], wanted: Sequence[OperatorConfig]) -> list[int]:
+def _find_operators(
+    configs: Sequence[OperatorConfig], wanted: Sequence[OperatorConfig]
+) -> list[int]:
     have = [canonical_config(c.alpha, c.theta) for c in configs]
     idx = []
     for w in wanted:
@@ -120,8 +122,11 @@ class BatchedBases:
         if evecs is self.evecs and (device is None or self.mask.device == evecs.device):
             return self
         return replace(
-            self, evecs=evecs, mass=self.mass.to(device=device, dtype=dtype),
-            evals=self.evals.to(device=device), area=self.area.to(device=device),
+            self,
+            evecs=evecs,
+            mass=self.mass.to(device=device, dtype=dtype),
+            evals=self.evals.to(device=device),
+            area=self.area.to(device=device),
             mask=self.mask.to(device=device),
         )
 
@@ -130,7 +135,9 @@ class BatchedBases:
         idx = _find_operators(self.configs, [_canon(o) for o in operators])
         it = torch.as_tensor(idx, device=self.evecs.device)
         return replace(
-            self, evecs=self.evecs.index_select(1, it), evals=self.evals.index_select(1, it),
+            self,
+            evecs=self.evecs.index_select(1, it),
+            evals=self.evals.index_select(1, it),
             configs=[self.configs[i] for i in idx],
         )
 
@@ -142,8 +149,11 @@ class BatchedBases:
 
 
 def collate_bases(
-    bases: Sequence[SpectralBases], operators: Sequence[OperatorLike] | None = None,
-    n_eig: int | None = None, device: Any = None, dtype: torch.dtype = torch.float32,
+    bases: Sequence[SpectralBases],
+    operators: Sequence[OperatorLike] | None = None,
+    n_eig: int | None = None,
+    device: Any = None,
+    dtype: torch.dtype = torch.float32,
     n_max: int | None = None,
 ) -> BatchedBases:
     """Stack the bases of several shapes into padded tensors.
@@ -174,7 +184,8 @@ def collate_bases(
     for i, b in enumerate(bases[1:], 1):
         other = [canonical_config(c.alpha, c.theta) for c in b.configs]
         if len(other) != len(configs) or any(
-            a.alpha != c.alpha or abs(a.theta - c.theta) > 1e-9 for a, c in zip(other, configs)
+            a.alpha != c.alpha or abs(a.theta - c.theta) > 1e-9
+            for a, c in zip(other, configs, strict=False)
         ):
             raise ValueError(
                 f"shape {i} has operators {b.configs}, shape 0 has {bases[0].configs}; "
@@ -214,10 +225,12 @@ def collate_bases(
 
 
 def collate_functions(
-    functions: Sequence[Any], n_max: int | None = None, device: Any = None,
+    functions: Sequence[Any],
+    n_max: int | None = None,
+    device: Any = None,
     dtype: torch.dtype | None = None,
 ) -> Tensor:
-    """Stack per-shape functions ``(N_b, F)`` (arrays or tensors) into ``(B, N, F)``, zero-padded."""
+    """Stack per-shape functions ``(N_b, F)`` (arrays or tensors) into zero-padded ``(B, N, F)``."""
     ts = [torch.as_tensor(x) for x in functions]
     ts = [t[:, None] if t.ndim == 1 else t for t in ts]
     nf = {t.shape[1] for t in ts}
@@ -323,7 +336,9 @@ class AWFTLayer(nn.Module):
         super().__init__()
         taus_t = torch.as_tensor(taus, dtype=torch.float64).reshape(-1)
         if taus_t.numel() == 0 or not bool(torch.all(torch.isfinite(taus_t) & (taus_t > 0))):
-            raise ConfigError(f"AWFTLayer: taus must be a non-empty list of finite values > 0, got {taus!r}")
+            raise ConfigError(
+                f"AWFTLayer: taus must be a non-empty list of finite values > 0, got {taus!r}"
+            )
         if n_eig is not None and (int(n_eig) != n_eig or n_eig < 1):
             raise ConfigError(f"AWFTLayer: n_eig must be an int >= 1 or None, got {n_eig!r}")
         if output not in self.OUTPUTS:
@@ -339,7 +354,9 @@ class AWFTLayer(nn.Module):
                 f"AWFTLayer: n_window_params must be an int >= 1, got {n_window_params!r}"
             )
         if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
-            raise ConfigError(f"AWFTLayer: chunk_size must be an int >= 1 or None, got {chunk_size!r}")
+            raise ConfigError(
+                f"AWFTLayer: chunk_size must be an int >= 1 or None, got {chunk_size!r}"
+            )
         self.n_eig = None if n_eig is None else int(n_eig)
         self.output = output
         self.normalize = bool(normalize)
@@ -457,7 +474,10 @@ class AWFTLayer(nn.Module):
     # -- forward ---------------------------------------------------------------------------
 
     def _resolve_bases(
-        self, bases: SpectralBases | BatchedBases, device: torch.device, dtype: torch.dtype,
+        self,
+        bases: SpectralBases | BatchedBases,
+        device: torch.device,
+        dtype: torch.dtype,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool]:
         """Tensors ``evecs (B,O,N,K), evals, mass, area, mask`` and the configs."""
         if isinstance(bases, SpectralBases):
@@ -477,8 +497,15 @@ class AWFTLayer(nn.Module):
             if self.n_eig is not None:
                 bases = bases.truncate(self.n_eig)
             bases = bases.to(device, dtype)
-            return (bases.evecs, bases.evals, bases.mass, bases.area, bases.mask,
-                    list(bases.configs), False)
+            return (
+                bases.evecs,
+                bases.evals,
+                bases.mass,
+                bases.area,
+                bases.mask,
+                list(bases.configs),
+                False,
+            )
         raise TypeError(
             f"AWFTLayer: bases must be SpectralBases or BatchedBases, got {type(bases).__name__}"
         )
@@ -492,7 +519,10 @@ class AWFTLayer(nn.Module):
         return heat_window(evals, area, taus, self.freq0, log_mod)
 
     def forward(
-        self, f: Tensor, bases: SpectralBases | BatchedBases, mask: Tensor | None = None,
+        self,
+        f: Tensor,
+        bases: SpectralBases | BatchedBases,
+        mask: Tensor | None = None,
     ) -> Tensor:
         """Descriptor of the functions ``f`` on ``bases``.
 
@@ -508,9 +538,13 @@ class AWFTLayer(nn.Module):
         Tensor of shape (N, C) or (B, N, C)
         """
         if not torch.is_tensor(f) or not f.is_floating_point():
-            raise TypeError("AWFTLayer: f must be a floating-point tensor of shape (N, F) or (B, N, F)")
+            raise TypeError(
+                "AWFTLayer: f must be a floating-point tensor of shape (N, F) or (B, N, F)"
+            )
         if f.ndim not in (2, 3):
-            raise ValueError(f"AWFTLayer: f must have shape (N, F) or (B, N, F), got {tuple(f.shape)}")
+            raise ValueError(
+                f"AWFTLayer: f must have shape (N, F) or (B, N, F), got {tuple(f.shape)}"
+            )
         unbatched = f.ndim == 2
         fb = f[None] if unbatched else f
         evecs, evals, mass, area, bmask, configs, single = self._resolve_bases(
@@ -548,8 +582,12 @@ class AWFTLayer(nn.Module):
 
         window = self.spectral_window(evals, area)
         kw: dict[str, Any] = dict(
-            mask=bmask, freq0=self.freq0, window=window, chunk_size=self.chunk_size,
-            max_chunk_elements=self.max_chunk_elements, checkpoint=self.checkpoint,
+            mask=bmask,
+            freq0=self.freq0,
+            window=window,
+            chunk_size=self.chunk_size,
+            max_chunk_elements=self.max_chunk_elements,
+            checkpoint=self.checkpoint,
         )
         if self.output == "twp":
             out = total_weighted_power(
@@ -565,4 +603,3 @@ class AWFTLayer(nn.Module):
                 s = s * s
             out = normalize_channels(s, bmask, dim=1) if self.normalize else s
         return out[0] if unbatched else out
-

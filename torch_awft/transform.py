@@ -74,6 +74,17 @@ def _safe_sqrt(x: Tensor) -> tuple[Tensor, Tensor]:
     return torch.sqrt(torch.where(pos, x, torch.ones_like(x))), pos
 
 
+def _flush_subnormal(x: Tensor, dtype: torch.dtype) -> Tensor:
+    """Cast to ``dtype`` with values below its smallest normal number set to 0.
+
+    The window rows hold ĝ_k Φ_jk / c_j, which reach 1e-50 and below for large τ·S·λ_k; in
+    float32 these become subnormal numbers, which are harmless for the result but make the
+    matmul several times slower on x86 CPUs.
+    """
+    tiny = torch.finfo(dtype).tiny
+    return torch.where(x.abs() < tiny, torch.zeros_like(x), x).to(dtype)
+
+
 def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
     return int(max(1, min(n, max_elements // max(1, per_vertex))))
 
@@ -83,9 +94,7 @@ def _check_shapes(evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor | None) 
         raise ValueError(f"evecs must have shape (B, O, N, K), got {tuple(evecs.shape)}")
     b, o, n, k = evecs.shape
     if tuple(evals.shape) != (b, o, k):
-        raise ValueError(
-            f"evals has shape {tuple(evals.shape)}, expected (B, O, K) = {(b, o, k)}"
-        )
+        raise ValueError(f"evals has shape {tuple(evals.shape)}, expected (B, O, K) = {(b, o, k)}")
     if tuple(mass.shape) != (b, n):
         raise ValueError(f"mass has shape {tuple(mass.shape)}, expected (B, N) = {(b, n)}")
     if f is not None and (f.ndim != 3 or f.shape[0] != b or f.shape[1] != n):
@@ -95,8 +104,12 @@ def _check_shapes(evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor | None) 
 
 
 def _batchify(
-    evecs: Tensor, evals: Tensor, mass: Tensor, area: Tensor | float | None,
-    f: Tensor | None, mask: Tensor | None,
+    evecs: Tensor,
+    evals: Tensor,
+    mass: Tensor,
+    area: Tensor | float | None,
+    f: Tensor | None,
+    mask: Tensor | None,
 ) -> tuple[bool, Tensor, Tensor, Tensor, Tensor | None, Tensor | None, Tensor | None]:
     """Add the batch axis to unbatched inputs ``evecs (O, N, K)``; report whether it did."""
     if evecs.ndim == 3:
@@ -131,7 +144,10 @@ def _area64(mass: Tensor, area: Tensor | None) -> Tensor:
 
 
 def heat_window(
-    evals: Tensor, area: Tensor, taus: Tensor, freq0: int = 0,
+    evals: Tensor,
+    area: Tensor,
+    taus: Tensor,
+    freq0: int = 0,
     log_modulation: Tensor | None = None,
 ) -> Tensor:
     """Spectral window ĝ of spec §10 step 1 / §11, in float64.
@@ -167,7 +183,11 @@ def heat_window(
 
 
 def rbf_log_modulation(
-    evals: Tensor, area: Tensor, weights: Tensor, freq0: int = 0, width: float | None = None,
+    evals: Tensor,
+    area: Tensor,
+    weights: Tensor,
+    freq0: int = 0,
+    width: float | None = None,
 ) -> Tensor:
     """Log-domain modulation of a learnable window: a sum of Gaussian bumps in eigenvalue.
 
@@ -212,8 +232,12 @@ def twp_weights(evals: Tensor) -> Tensor:
 
 
 def modulation_matrices(
-    evecs: Tensor, mass: Tensor, f: Tensor, chunk_size: int | None = None,
-    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS, flat: bool = False,
+    evecs: Tensor,
+    mass: Tensor,
+    f: Tensor,
+    chunk_size: int | None = None,
+    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    flat: bool = False,
 ) -> Tensor:
     """``C_f = Φᵀ diag(a ∘ f) Φ`` for every operator and function, accumulated over vertex chunks.
 
@@ -234,7 +258,7 @@ def modulation_matrices(
     """
     b, o, n, k = evecs.shape
     nf = f.shape[-1]
-    af = (mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype))  # (B, N, F)
+    af = mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype)  # (B, N, F)
     if chunk_size is None:
         chunk_size = _default_chunk(n, b * o * nf * k, max_chunk_elements)
     acc: Tensor | None = None
@@ -276,8 +300,13 @@ def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None)
 
 
 def _coefficient_chunks(
-    evecs: Tensor, window: Tensor, rho: Tensor, cflat: Tensor, chunk_size: int,
-    fn: Callable[[Tensor], Tensor], checkpoint: bool,
+    evecs: Tensor,
+    window: Tensor,
+    rho: Tensor,
+    cflat: Tensor,
+    chunk_size: int,
+    fn: Callable[[Tensor], Tensor],
+    checkpoint: bool,
 ) -> list[Tensor]:
     """Apply ``fn`` to each vertex chunk of the coefficients S, shape (B, O, T, n, F, K)."""
     b, o, n, k = evecs.shape
@@ -285,7 +314,7 @@ def _coefficient_chunks(
     nf = cflat.shape[-1] // k
 
     def one(phi: Tensor, window: Tensor, rho: Tensor, cflat: Tensor) -> Tensor:
-        rows = translated_windows(phi, window, rho).to(evecs.dtype)  # (B, O, T, n, K)
+        rows = _flush_subnormal(translated_windows(phi, window, rho), evecs.dtype)
         m = phi.shape[2]
         s = rows.reshape(b, o, t * m, k) @ cflat  # (B, O, T*n, F*K)
         return fn(s.reshape(b, o, t, m, nf, k))
@@ -303,8 +332,15 @@ def _coefficient_chunks(
 
 
 def _prepare(
-    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor, taus: Tensor | Sequence[float] | None,
-    area: Tensor | float | None, mask: Tensor | None, freq0: int, window: Tensor | None,
+    evecs: Tensor,
+    evals: Tensor,
+    mass: Tensor,
+    f: Tensor,
+    taus: Tensor | Sequence[float] | None,
+    area: Tensor | float | None,
+    mask: Tensor | None,
+    freq0: int,
+    window: Tensor | None,
 ) -> tuple[bool, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor | None, Tensor]:
     squeeze, evecs, evals, mass, area, f, mask = _batchify(evecs, evals, mass, area, f, mask)
     _check_shapes(evecs, evals, mass, f)
@@ -330,10 +366,18 @@ def _prepare(
 
 
 def awft_coefficients(
-    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor,
-    taus: Tensor | Sequence[float] | None = None, area: Tensor | float | None = None, *,
-    mask: Tensor | None = None, freq0: int = 0, window: Tensor | None = None,
-    chunk_size: int | None = None, max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    evecs: Tensor,
+    evals: Tensor,
+    mass: Tensor,
+    f: Tensor,
+    taus: Tensor | Sequence[float] | None = None,
+    area: Tensor | float | None = None,
+    *,
+    mask: Tensor | None = None,
+    freq0: int = 0,
+    window: Tensor | None = None,
+    chunk_size: int | None = None,
+    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     checkpoint: bool = False,
 ) -> Tensor:
     """Windowed Fourier coefficients ``S[b,o,t,f,j,k] = ρ ⟨f φ_k, g_{t,j}⟩_A`` (spec §10 step 4).
@@ -411,11 +455,20 @@ def normalize_channels(x: Tensor, mask: Tensor | None = None, dim: int = -2) -> 
 
 
 def total_weighted_power(
-    evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor,
-    taus: Tensor | Sequence[float] | None = None, area: Tensor | float | None = None, *,
-    mask: Tensor | None = None, freq0: int = 0, window: Tensor | None = None,
-    normalize: bool = True, chunk_size: int | None = None,
-    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS, checkpoint: bool = False,
+    evecs: Tensor,
+    evals: Tensor,
+    mass: Tensor,
+    f: Tensor,
+    taus: Tensor | Sequence[float] | None = None,
+    area: Tensor | float | None = None,
+    *,
+    mask: Tensor | None = None,
+    freq0: int = 0,
+    window: Tensor | None = None,
+    normalize: bool = True,
+    chunk_size: int | None = None,
+    max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    checkpoint: bool = False,
 ) -> Tensor:
     """AWFT descriptor: total weighted power of the windowed Fourier coefficients (spec §10–§11).
 
@@ -471,8 +524,11 @@ def total_weighted_power(
 
 
 def channel_labels(
-    taus: Sequence[float] | Tensor, configs: Sequence[Any],
-    function_names: Sequence[str] | int, n_freq: int | None = None, freq0: int = 0,
+    taus: Sequence[float] | Tensor,
+    configs: Sequence[Any],
+    function_names: Sequence[str] | int,
+    n_freq: int | None = None,
+    freq0: int = 0,
 ) -> list[dict[str, Any]]:
     """One dict per output channel, in output order τ → operator → function (→ k).
 
@@ -503,9 +559,14 @@ def channel_labels(
             for fname in function_names:
                 for kk in ks:
                     d: dict[str, Any] = {
-                        "index": len(out), "tau": tau, "alpha": alpha, "theta": theta,
-                        "theta_deg": math.degrees(theta), "isotropic": iso,
-                        "function": str(fname), "freq0": freq0,
+                        "index": len(out),
+                        "tau": tau,
+                        "alpha": alpha,
+                        "theta": theta,
+                        "theta_deg": math.degrees(theta),
+                        "isotropic": iso,
+                        "function": str(fname),
+                        "freq0": freq0,
                     }
                     name = f"tau{tau:g}/{op}/{fname}"
                     if kk is not None:
