@@ -330,19 +330,34 @@ def test_checkpointed_gradients_equal_plain():
 # ---------------------------------------------------------------------------------------------
 
 
-def test_float32_tiny_magnitudes_do_not_underflow(shape):
+@pytest.mark.parametrize("scale", [1e-30, 1e-12, 1e25])
+def test_float32_extreme_magnitudes_do_not_underflow(shape, scale):
     evecs, evals, mass, f, taus = shape
     ref = total_weighted_power(_t(evecs), _t(evals), _t(mass), _t(f), taus)
-    # P ~ 1e-50: its squares (and the plain float32 norm) underflow, the float64 reductions do not
+    # P ~ scale²: for scale = 1e-30 the squares of S (and a plain float32 norm of P) underflow
+    # float32; the rescaled products and the float64 reductions do not (spec §14.2)
     out = total_weighted_power(
         _t(evecs, torch.float32),
         _t(evals),
         _t(mass, torch.float32),
-        _t(f * 1e-25, torch.float32),
+        _t(f * scale, torch.float32),
         taus,
     )
     assert torch.isfinite(out).all()
     np.testing.assert_allclose(out.double().numpy(), ref.numpy(), atol=1e-5)
+    s = awft_coefficients(
+        _t(evecs, torch.float32),
+        _t(evals),
+        _t(mass, torch.float32),
+        _t(f * scale, torch.float32),
+        taus,
+    )
+    s_ref = awft_coefficients(_t(evecs), _t(evals), _t(mass), _t(f), taus) * scale
+    np.testing.assert_allclose(
+        s.double().numpy() / scale,
+        s_ref.numpy() / scale,
+        atol=1e-5 * s_ref.abs().max().item() / scale,
+    )
 
 
 def test_window_underflow_is_harmless_in_float32(shape):

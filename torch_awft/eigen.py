@@ -84,6 +84,9 @@ def _check_inputs(stiffness, mass, k: int, source: str) -> tuple[sp.csr_matrix, 
         raise _fail(source, "mass must be finite and strictly positive")
     if abs(W - W.T).max() > 1e-10 * max(abs(W).max(), 1e-300):
         raise _fail(source, "stiffness is not symmetric")
+    if n and W.diagonal().max() > 0:
+        raise _fail(source, "stiffness has a positive diagonal entry (W must be negative "
+                            "semidefinite)")
     if not 1 <= k <= n:
         raise _fail(source, f"k={k} eigenpairs requested, must be between 1 and N={n}")
     return W, a
@@ -93,7 +96,9 @@ def _sorted_pairs(mu: NDArray, vecs: NDArray) -> tuple[NDArray, NDArray]:
     """λ = |μ| ascending (stable sort), eigenvectors reordered the same way."""
     lam = np.abs(mu)
     order = np.argsort(lam, kind="stable")
-    return lam[order], np.ascontiguousarray(vecs[:, order])
+    if np.array_equal(order, np.arange(lam.size)):
+        return lam, vecs
+    return lam[order], vecs[:, order]
 
 
 def _solve_eigsh(W, a, k, sigma, seed):
@@ -129,10 +134,10 @@ def _choose_shift(K, a, k, hint, stats):
     """Factor ``K − τA`` with τ ≈ λ_{0.6k}: secant steps on the Sturm count, Weyl-law start."""
     target = _SHIFT_AT * k
     tau = hint if hint is not None and hint > 0 else 4.0 * math.pi * target / a.sum()
-    for _ in range(8):
+    for attempt in range(8):
         lu, count = _factor(K, a, tau)
         stats.factorisations += 1
-        if count is None or abs(count - target) <= 0.1 * k:
+        if count is None or abs(count - target) <= max(0.1 * k, 3) or attempt == 7:
             break
         tau *= 4.0 if count == 0 else target / count
     return tau, lu
@@ -173,8 +178,8 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
     stats.shift = tau
 
     want = min(k + _GUARD, n)
-    m_max = min(n - b, b * math.ceil((4 * k + 8 * b) / b))
-    m_check = min(m_max, b * math.ceil((1.8 * k + 4 * b) / b))
+    m_max = min(n - b, b * math.ceil((4 * k + 16 * b) / b))
+    m_check = min(m_max, b * math.ceil((2.0 * k + 2 * b) / b))
     step = b * math.ceil((0.06 * k + b) / b)
     rng = np.random.default_rng(seed)
     Q = np.empty((n, m_max + b), order="F")
@@ -207,18 +212,22 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
             # Sturm count in the first clear gap at or after λ_k proves completeness.
             ls = lam[order]
             gaps = np.flatnonzero(np.diff(ls[k - 1:]) > 1e-6 * np.abs(ls[k:]))
-            done = gaps.size > 0 or want == n
-            if gaps.size:
-                cut = k + gaps[0]  # ls[:cut] are below the gap
+            if gaps.size == 0:  # a cluster straddles λ_k: ask for more converged pairs
+                want, done = min(want + b, j - 1), False
+            else:
+                cut = k + int(gaps[0])  # ls[:cut] lie below the gap
                 x = 0.5 * (ls[cut - 1] + ls[cut])
                 count = _factor(K, a, x)[1]
                 stats.factorisations += 1
-                if count is not None and count < cut:
+                if count is None:
+                    log.warning("Sturm count unavailable (off-diagonal pivot); completeness of "
+                                "the fast eigen-solve is not proved")
+                elif count < cut:
                     raise RuntimeError(f"{cut} Ritz values below {x:.6g} but the Sturm count "
                                        f"is {count} (duplicated eigenpair)")
-                done = count == cut
-                if count is not None and count > cut:
+                elif count > cut:
                     log.debug("Sturm count %d > %d Ritz values: extending", count, cut)
+                    done = False
         if done:
             break
         if j >= m_max:

@@ -15,8 +15,10 @@ cheaper O(N·K²) form given at the end of spec §10:
     P_f(j) = \\sum_k w_k\\,S_f(j,k)^2,\\quad w_k = \\lambda_k^2 / \\textstyle\\sum_m\\lambda_m^2,
     \\qquad \\text{channel} = P_f / \\|P_f\\|_2 .
 
-No N×N tensor is ever formed: the two products are batched matmuls with K×K right-hand sides,
-evaluated over chunks of vertices so that the temporaries stay bounded.
+No N×N tensor is ever formed. Per (b, o) the work is two matmuls: ``C = Φᵀ [a∘f_1 ∘ Φ | …]``
+(K × F·K, accumulated over vertex chunks) and, per chunk of n vertices,
+``Y = Φ_chunk @ [diag(ĝ_t) C_f]_{t,f}`` (n × T·F·K); the per-vertex factor ρ/c_j is applied
+afterwards in float64. Cost O(B·O·N·K²·F·(T+1)), memory bounded by the chunk size.
 
 Shapes (batched form; every function also accepts the unbatched form without the leading B):
 
@@ -28,10 +30,11 @@ Shapes (batched form; every function also accepts the unbatched form without the
 - ``taus``   (T,)          window scales τ (relative; τ·S is applied).
 - ``mask``   (B, N) bool   valid vertices (optional).
 
-Precision (spec §14.2): the window ĝ, the per-vertex norms c, the TWP sum and the channel norm
-are computed in float64 whatever the working dtype; the working dtype (that of ``evecs``)
-is used for the two large matmuls. The normalised window rows are cast to the working dtype
-only after normalisation, so a window that underflows float32 (ĝ ≈ 1e-100) is harmless.
+Precision (spec §14.2): the window ĝ, the per-vertex norms c, the TWP weights and sums and the
+channel norms are computed in float64 whatever the working dtype (that of ``evecs``), which
+is used for the two large matmuls only. Each block ``diag(ĝ_t) C_f`` is divided by its largest
+entry before the cast (the factor is put back in float64), so neither a window that underflows
+float32 (ĝ ≈ 1e-100) nor functions of tiny or huge scale lose the float32 result.
 
 Channel order of :func:`total_weighted_power` (and of :func:`channel_labels`) is
 τ → operator → function (→ frequency k for coefficient outputs), the authors' order (spec §11).
@@ -57,10 +60,12 @@ __all__ = [
     "total_weighted_power",
     "translated_windows",
     "twp_weights",
+    "vertex_scales",
 ]
 
-#: Default bound on the elements of the largest per-chunk temporary (≈128 MB in float64).
-DEFAULT_CHUNK_ELEMENTS = 2**24
+#: Default bound on the elements of the largest per-chunk temporary (32 MB in float64; larger
+#: chunks were slower on CPU, each one being a fresh allocation).
+DEFAULT_CHUNK_ELEMENTS = 2**22
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,25 +304,74 @@ def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None)
     return g * scale
 
 
+def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> Tensor:
+    """``ρ / c_j`` with ``c_j = (Σ_k ĝ_k² Φ_jk²)^{1/2}`` (0 where c_j = 0), in float64.
+
+    Parameters
+    ----------
+    evecs : Tensor of shape (B, O, n, K)
+    window : Tensor of shape (B, O, T, K)
+    rho : Tensor of shape (B,), optional
+
+    Returns
+    -------
+    Tensor of shape (B, O, n, T), float64
+    """
+    phi2 = evecs.to(torch.float64).square()
+    c2 = phi2 @ window.to(torch.float64).square().transpose(-1, -2)  # (B, O, n, T)
+    c, pos = _safe_sqrt(c2)
+    num = torch.ones_like(c) if rho is None else rho.to(torch.float64)[:, None, None, None]
+    return torch.where(pos, num / c, torch.zeros_like(c))
+
+
+def _windowed_rhs(cflat: Tensor, window: Tensor) -> tuple[Tensor, Tensor]:
+    """``diag(ĝ_t) C_f / m_{t,f}`` for all (t, f), and the block maxima ``m``.
+
+    Returns ``rhs`` of shape (B, O, K, T·F·K) in the working dtype and ``m`` of shape
+    (B, O, T, F) in float64 (detached: it is divided out here and multiplied back in float64,
+    so the value is exact and needs no gradient). The rescaling keeps the float32 products and
+    squares far from underflow whatever the scale of f (spec §14.2). Built in float64 and cast
+    with subnormals flushed (``ĝ`` reaches 1e-50 and below, and subnormal operands make float32
+    matmuls several times slower on x86 CPUs).
+    """
+    b, o, k, fk = cflat.shape
+    t = window.shape[2]
+    nf = fk // k
+    rhs = (
+        window.to(torch.float64).transpose(-1, -2)[..., None]
+        * cflat.to(torch.float64)[:, :, :, None, :]
+    )  # (B, O, K, T, F*K)
+    rhs = rhs.reshape(b, o, k, t, nf, k)
+    m = rhs.detach().abs().amax(dim=(2, 5))  # (B, O, T, F)
+    m = torch.where(m > 0, m, torch.ones_like(m))
+    rhs = rhs / m[:, :, None, :, :, None]
+    return _flush_subnormal(rhs, cflat.dtype).reshape(b, o, k, t * fk), m
+
+
 def _coefficient_chunks(
     evecs: Tensor,
     window: Tensor,
     rho: Tensor,
     cflat: Tensor,
     chunk_size: int,
-    fn: Callable[[Tensor], Tensor],
+    fn: Callable[[Tensor, Tensor], Tensor],
     checkpoint: bool,
 ) -> list[Tensor]:
-    """Apply ``fn`` to each vertex chunk of the coefficients S, shape (B, O, T, n, F, K)."""
+    """Apply ``fn(y, scale)`` to each vertex chunk.
+
+    ``y = Φ diag(ĝ) C / m`` of shape (B, O, n, T, F, K) in the working dtype (one matmul with a
+    K × T·F·K right-hand side) and ``scale = m ρ / c`` of shape (B, O, n, T, F) in float64, so
+    that the coefficients are ``S = scale[..., None] * y``.
+    """
     b, o, n, k = evecs.shape
     t = window.shape[2]
     nf = cflat.shape[-1] // k
+    rhs, m = _windowed_rhs(cflat, window)
 
-    def one(phi: Tensor, window: Tensor, rho: Tensor, cflat: Tensor) -> Tensor:
-        rows = _flush_subnormal(translated_windows(phi, window, rho), evecs.dtype)
-        m = phi.shape[2]
-        s = rows.reshape(b, o, t * m, k) @ cflat  # (B, O, T*n, F*K)
-        return fn(s.reshape(b, o, t, m, nf, k))
+    def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor) -> Tensor:
+        y = (phi @ rhs).reshape(b, o, phi.shape[2], t, nf, k)
+        scale = vertex_scales(phi, window, rho)[..., None] * m[:, :, None]  # (B, O, n, T, F)
+        return fn(y, scale)
 
     out = []
     for s0 in range(0, n, chunk_size):
@@ -325,9 +379,9 @@ def _coefficient_chunks(
         if checkpoint and torch.is_grad_enabled():
             from torch.utils.checkpoint import checkpoint as _ckpt
 
-            out.append(_ckpt(one, phi, window, rho, cflat, use_reentrant=False))
+            out.append(_ckpt(one, phi, window, rho, rhs, use_reentrant=False))
         else:
-            out.append(one(phi, window, rho, cflat))
+            out.append(one(phi, window, rho, rhs))
     return out
 
 
@@ -417,11 +471,13 @@ def awft_coefficients(
     if chunk_size is None:
         chunk_size = _default_chunk(n, b * o * t * nf * k, max_chunk_elements)
     rho = torch.sqrt(area64)
-    chunks = _coefficient_chunks(
-        evecs, window, rho, cflat, chunk_size, lambda s: s, checkpoint
-    )  # (B, O, T, n, F, K)
-    s = torch.cat(chunks, dim=3) if chunks else evecs.new_zeros(b, o, t, 0, nf, k)
-    s = s.permute(0, 1, 2, 4, 3, 5)  # (B, O, T, F, N, K)
+
+    def scale(y: Tensor, sc: Tensor) -> Tensor:  # -> (B, O, T, F, n, K)
+        s = y * sc.to(y.dtype)[..., None]
+        return s.permute(0, 1, 3, 4, 2, 5)
+
+    chunks = _coefficient_chunks(evecs, window, rho, cflat, chunk_size, scale, checkpoint)
+    s = torch.cat(chunks, dim=4) if chunks else evecs.new_zeros(b, o, t, nf, 0, k)
     if mask is not None:
         s = s * mask[:, None, None, None, :, None].to(s.dtype)
     return s[0] if squeeze else s
@@ -503,9 +559,12 @@ def total_weighted_power(
         chunk_size = _default_chunk(n, b * o * t * nf * k, max_chunk_elements)
     rho = torch.sqrt(area64)
 
-    def reduce(s: Tensor) -> Tensor:  # (B, O, T, n, F, K) -> (B, n, T, O, F) float64
-        s64 = s.to(torch.float64)
-        return (s64 * s64).sum(-1).permute(0, 3, 2, 1, 4)
+    def reduce(y: Tensor, sc: Tensor) -> Tensor:  # -> (B, n, T, O, F), float64
+        # Σ_k S_k² = (m ρ/c)² ‖y‖²: y is O(|Φ|) by construction, so its squares do not
+        # underflow in float32; the tiny/huge factors stay in float64. The norm's backward is
+        # 0 at a zero row (padded vertices).
+        r = torch.linalg.vector_norm(y, dim=-1).to(torch.float64) * sc
+        return (r * r).permute(0, 2, 3, 1, 4)
 
     chunks = _coefficient_chunks(evecs, window, rho, cflat, chunk_size, reduce, checkpoint)
     p = torch.cat(chunks, dim=1) if chunks else evecs.new_zeros(b, 0, t, o, nf, dtype=torch.float64)

@@ -1,0 +1,54 @@
+"""The untrained AWFT/WFT descriptors against the authors' compute_AWFTdesc / compute_WFTdesc.
+
+Tolerances of spec §14.4: relative L2 per channel ≤ 1e-4 and max abs ≤ 1e-5.  The whole
+pipeline runs from the raw reference mesh: orientation repair, curvature, reference frames,
+operators, eigenpairs, input functions and the transform.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from torch_awft import load_mesh
+from torch_awft.descriptors import compute_descriptor, preset_config
+from torch_awft.precompute import precompute
+
+
+@pytest.fixture(scope="module")
+def pipeline(ref):
+    m = ref["mesh"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the horse's orientation repair warns
+        mesh = load_mesh(m["vertices"], m["faces"], source=ref.case)
+    bases = precompute(mesh, config=preset_config("paper-awft", frames="reference"))
+    return mesh, bases
+
+
+@pytest.mark.parametrize("preset,key", [("paper-awft", "AWFT"), ("paper-wft", "WFT")])
+def test_descriptor_matches_authors(ref, pipeline, preset, key):
+    mesh, bases = pipeline
+    desc, names = compute_descriptor(mesh, preset, frames="reference", bases=bases)
+    expected = ref["descriptors"][key].astype(np.float64)
+    labels = json.loads(str(ref["descriptors"][f"{key}_labels_json"]))
+    assert desc.shape == expected.shape and len(names) == len(labels)
+    for name, label in zip(names, labels):  # same channel order as the authors
+        assert f"tau={label['tau']:g}" in name and label["function"] in name
+    rel = np.linalg.norm(desc - expected, axis=0) / np.linalg.norm(expected, axis=0)
+    assert rel.max() < 1e-4, f"worst channel {rel.argmax()} ({names[rel.argmax()]}): {rel.max()}"
+    assert np.abs(desc - expected).max() < 1e-5
+
+
+def test_aligned_frames_differ_only_on_anisotropic_channels(ref, pipeline):
+    if ref.case == "horse":
+        pytest.skip("horse: robust curvature also fixes the authors' mispaired ShapeIndex (§3)")
+    mesh, _ = pipeline
+    desc, names = compute_descriptor(mesh, "paper-awft", frames="aligned")
+    expected = ref["descriptors"]["AWFT"].astype(np.float64)
+    rel = np.linalg.norm(desc - expected, axis=0) / np.linalg.norm(expected, axis=0)
+    iso = np.array(["|iso|" in n for n in names])
+    assert rel[iso].max() < 1e-4  # isotropic channels do not depend on the frames
+    assert np.median(rel[~iso]) > 1e-3  # the authors' sign-dependent frames are not reproduced
