@@ -197,3 +197,19 @@ def test_faust_registration_end_to_end(tmp_path):
     b = precompute(path, k=20, cache=tmp_path)
     assert b.n_vertices == 6890 and b.n_operators == 9
     assert "cache_path" in precompute(path, k=20, cache=tmp_path).meta
+
+
+def test_cli_describe_writes_npy_and_json(tmp_path, capsys):
+    import json
+
+    m = bumpy()
+    path = tmp_path / "bumpy.off"
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(path)
+    out = tmp_path / "out"
+    rc = main(["describe", str(path), "--preset", "segmentation", "--cache",
+               str(tmp_path / "c"), "--out", str(out)])
+    assert rc == 0
+    desc = np.load(out / "bumpy.npy")
+    meta = json.loads((out / "bumpy.json").read_text())
+    assert desc.shape == (m.n_vertices, 400) and len(meta["channels"]) == 400
+    assert np.isfinite(desc).all() and (desc >= 0).all()

@@ -71,6 +71,44 @@ def cmd_precompute(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_describe(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from torch_awft.descriptors import PRESETS, compute_descriptor, preset_config
+    from torch_awft.mesh import load_mesh
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    shown = len(args.meshes) > 1 and not args.quiet
+    for path in _progress(args.meshes, len(args.meshes), "describe", shown):
+        t = time.perf_counter()
+        try:
+            mesh = load_mesh(path)
+            desc, names = compute_descriptor(mesh, args.preset, frames=args.frames,
+                                             cache=args.cache, jobs=args.jobs)
+        except TorchAWFTError as exc:
+            failed += 1
+            print(f"error: {exc}", file=sys.stderr)
+            continue
+        stem = out / Path(path).stem
+        np.save(f"{stem}.npy", desc)
+        meta = {
+            "mesh": str(path), "preset": args.preset, "frames": args.frames,
+            "shape": list(desc.shape), "channels": names,
+            "precompute": preset_config(PRESETS[args.preset], args.frames).to_dict(),
+        }
+        Path(f"{stem}.json").write_text(json.dumps(meta, indent=1))
+        if not args.quiet:
+            print(f"{path}: {desc.shape[0]} x {desc.shape[1]} -> {stem}.npy "
+                  f"({time.perf_counter() - t:.2f} s)")
+    if failed:
+        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     import numpy as np
     import trimesh
@@ -102,6 +140,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("meshes", nargs="+", help="mesh files (any format trimesh reads, .mat)")
     _add_precompute_args(p)
     p.set_defaults(func=cmd_precompute)
+
+    p = sub.add_parser("describe", help="write (N, C) descriptors of meshes as .npy + .json")
+    p.add_argument("meshes", nargs="+")
+    p.add_argument("--preset", required=True,
+                   choices=["paper-awft", "paper-awft80", "paper-wft", "wft", "bmm",
+                            "segmentation", "saliency", "hks", "wks", "gps"])
+    p.add_argument("--frames", choices=["aligned", "reference"], default="aligned")
+    p.add_argument("--cache", help="precompute cache folder")
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_describe)
 
     p = sub.add_parser("demo", help="a small end-to-end run on a built-in shape")
     p.add_argument("--k", type=int, default=30)

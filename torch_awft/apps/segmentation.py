@@ -1056,7 +1056,7 @@ def render_segmentation(
     dpi: int = 100,
     shade: bool = True,
 ) -> Path:
-    """Write a PNG of a mesh with one colour per face label (matplotlib, Agg backend).
+    """Write a PNG of a mesh with one colour per face label (matplotlib's Agg canvas).
 
     Parameters
     ----------
@@ -1075,9 +1075,9 @@ def render_segmentation(
     Path of the written file.
     """
     import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     v = np.asarray(vertices, dtype=np.float64)
@@ -1086,9 +1086,11 @@ def render_segmentation(
     if lab.shape != (f.shape[0],):
         raise ValueError(f"face_labels must have shape ({f.shape[0]},), got {lab.shape}")
     cm = matplotlib.colormaps[cmap]
-    n_col = getattr(cm, "N", 20)
     ids = np.unique(lab, return_inverse=True)[1]
-    colors = np.asarray(cm((ids % n_col) / max(n_col - 1, 1) if n_col > 20 else ids % n_col))
+    if isinstance(cm, ListedColormap):
+        colors = np.asarray(cm(ids % cm.N))
+    else:
+        colors = np.asarray(cm(ids / max(int(ids.max()), 1)))
     tri = v[f]
     if shade:
         nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -1097,22 +1099,21 @@ def render_segmentation(
         light = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
         lam = 0.45 + 0.55 * np.abs(nrm @ light)
         colors[:, :3] *= lam[:, None]
-    fig = plt.figure(figsize=(size, size), dpi=dpi)
-    try:
-        ax = fig.add_subplot(projection="3d")
-        ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolors="none"))
-        lo, hi = v.min(axis=0), v.max(axis=0)
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_zlim(lo[2], hi[2])
-        ax.set_box_aspect(np.maximum(hi - lo, 1e-12 * max(float((hi - lo).max()), 1.0)))
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
-        if title:
-            ax.set_title(title)
-        out = Path(path)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    fig = Figure(figsize=(size, size), dpi=dpi)  # no pyplot: no global backend state
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolors="none"))
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    ext = np.maximum(hi - lo, 1e-9 * max(float((hi - lo).max()), 1e-300))
+    ax.set_xlim(lo[0], lo[0] + ext[0])
+    ax.set_ylim(lo[1], lo[1] + ext[1])
+    ax.set_zlim(lo[2], lo[2] + ext[2])
+    ax.set_box_aspect(ext)
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, bbox_inches="tight")
     return out
