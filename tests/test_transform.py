@@ -54,13 +54,10 @@ def random_shape(seed: int = 0, n: int = 60, k: int = 20, n_ops: int = 2):
     return np.array(evecs), np.array(evals), mass
 
 
-def test_taus(evals: np.ndarray, mass: np.ndarray) -> tuple[float, float]:
+def window_scales(evals: np.ndarray, mass: np.ndarray) -> tuple[float, float]:
     """Two window scales for which τ·S·λ_K is about 0.5 and 5 (a window that varies)."""
     top = mass.sum() * evals[..., -1].max()
     return 0.5 / top, 5.0 / top
-
-
-test_taus.__test__ = False  # not a test
 
 
 def reference_descriptor(phi, lam, a, f, tau, f0=0, normalize=True):
@@ -103,7 +100,7 @@ def shape():
     rng = np.random.default_rng(1)
     f = rng.standard_normal((mass.size, 3))
     f[:, 2] = 1.0  # the constant function, as in the demo
-    return evecs, evals, mass, f, test_taus(evals, mass)
+    return evecs, evals, mass, f, window_scales(evals, mass)
 
 
 def _t(x, dtype=torch.float64):
@@ -401,7 +398,7 @@ def test_normalize_channels():
 def test_gradcheck_wrt_functions():
     evecs, evals, mass = random_shape(12, n=10, k=5)
     f = torch.randn(10, 2, dtype=torch.float64, requires_grad=True)
-    taus = test_taus(evals, mass)
+    taus = window_scales(evals, mass)
 
     def fn(x):
         return total_weighted_power(_t(evecs), _t(evals), _t(mass), x, taus, chunk_size=4)

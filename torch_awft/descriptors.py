@@ -14,7 +14,7 @@ Presets
     per-channel unit L2 norm.  100 channels, channel = 50·iτ + 10·iangle + 5·iα + ifunction,
     the isotropic block twice, exactly as the authors' code lays it out.
 ``paper-awft80``
-    The same without the duplicated isotropic block (the paper's 80 channels, §12 item 8).
+    The paper's 80 channels (§12 item 8): the same without the isotropic blocks.
 ``paper-wft``
     The authors' ``compute_WFTdesc`` demo (spec §10): 10 functions × 5 τ on the isotropic basis.
 ``wft``
@@ -51,9 +51,17 @@ from torch_awft.curvature import principal_curvature
 from torch_awft.errors import ConfigError
 from torch_awft.mesh import Mesh
 from torch_awft.precompute import precompute
-from torch_awft.transform import awft_coefficients, total_weighted_power
+from torch_awft.layer import AWFTLayer
+from torch_awft.transform import normalize_channels
 
-__all__ = ["PRESETS", "DescriptorPreset", "compute_descriptor", "preset_config"]
+__all__ = [
+    "PRESETS",
+    "DescriptorPreset",
+    "compute_descriptor",
+    "gps",
+    "preset_config",
+    "preset_layer",
+]
 
 _MATCHING_SLOTS_DEG = [(0, 0), (0, 0)] + [(a, t) for t in (45, 90, 135, 180) for a in (100, 300)]
 
@@ -105,7 +113,7 @@ PRESETS: dict[str, DescriptorPreset] = {
     for p in [
         DescriptorPreset("paper-awft", slots=tuple(_MATCHING_SLOTS_DEG), functions=_AWFT_FUNCS,
                          taus=(0.002, 0.05)),
-        DescriptorPreset("paper-awft80", slots=tuple(_MATCHING_SLOTS_DEG[1:]),
+        DescriptorPreset("paper-awft80", slots=tuple(_MATCHING_SLOTS_DEG[2:]),
                          functions=_AWFT_FUNCS, taus=(0.002, 0.05)),
         DescriptorPreset("paper-wft", functions=_WFT_FUNCS,
                          taus=(0.001, 0.005, 0.01, 0.05, 0.1)),
@@ -227,28 +235,36 @@ def compute_descriptor(
         return _spectral_signature(p, bases)
 
     f = _functions(p, mesh, bases, frames)
-    slots = [(a, math.radians(t)) for a, t in p.slots]
-    sel = bases.select(slots)
-    t = sel.to_torch(device=device, dtype=dtype)
-    ft = torch.as_tensor(f, dtype=dtype, device=device)
+    layer = preset_layer(p).to(device=device, dtype=dtype)
     with torch.no_grad():
-        if p.mode == "twp":
-            out = total_weighted_power(t["evecs"], t["evals"], t["mass"], ft, p.taus,
-                                       t["area"], normalize=p.normalize)
-            n_freq = 1
-        else:
-            s = awft_coefficients(t["evecs"], t["evals"], t["mass"], ft, p.taus, t["area"])
-            n_freq = p.n_freq or p.k
-            s = s[..., :n_freq]  # (O, T, F, N, K')
-            if p.mode == "abs":
-                s = s.abs()
-            elif p.mode == "squared":
-                s = s * s
-            o, nt, nf, n, kk = s.shape
-            out = s.permute(3, 1, 0, 2, 4).reshape(n, nt * o * nf * kk)
-            if p.normalize:
-                out = out / torch.linalg.vector_norm(out, dim=0, keepdim=True).clamp_min(1e-300)
+        out = layer(torch.as_tensor(f, dtype=dtype, device=device), bases)
+    n_freq = 1
+    if p.mode != "twp":
+        n_freq = p.n_freq or p.k
+        n = out.shape[0]
+        out = out.reshape(n, -1, p.k)[..., :n_freq].reshape(n, -1)
+        if p.normalize:
+            out = normalize_channels(out, dim=0)
     return out.to(torch.float64).cpu().numpy(), _names(p, n_freq)
+
+
+def preset_layer(preset: str | DescriptorPreset) -> AWFTLayer:
+    """The untrained :class:`~torch_awft.layer.AWFTLayer` that computes a transform preset.
+
+    Coefficient presets with ``n_freq`` are normalised after slicing, so the layer itself
+    is built without normalisation for them.
+    """
+    p = _preset(preset)
+    if p.kind != "transform":
+        raise ConfigError(f"preset {p.name} is a spectral signature, not an AWFT layer")
+    return AWFTLayer(
+        taus=p.taus,
+        n_eig=p.k,
+        output=p.mode,
+        normalize=p.normalize and p.mode == "twp",
+        operators=[(a, math.radians(t)) for a, t in p.slots],
+        function_names=list(p.functions),
+    )
 
 
 def _spectral_signature(p: DescriptorPreset, bases: SpectralBases) -> tuple[np.ndarray, list]:

@@ -274,8 +274,9 @@ def kmeans(
     c = _kmeans_pp(x, xx, k, rng)
     labels = np.full(n, -1, dtype=np.int64)
     ones = np.ones(n)
-    it = 0
-    for it in range(1, max_iter + 1):
+    n_iter = 0
+    while n_iter < max_iter:
+        n_iter += 1
         d = _sq_dists(x, xx, c)
         new = np.argmin(d, axis=1)
         if np.array_equal(new, labels):
@@ -293,7 +294,7 @@ def kmeans(
                     break
                 c[e] = x[j]
                 far[j] = -1.0
-    return labels, c, it
+    return labels, c, n_iter
 
 
 class EnsembleGenerator(Protocol):
@@ -614,14 +615,18 @@ def solve_consensus(
     it = 0
     queue: list[int] = []
 
+    inv_t = 1.0 / coassoc.n_runs
+
     def step(i: int, u: int, v: int, gam: float) -> float:
-        d = y[u] - y[v]  # (n,)
-        wd2 = w * d * d
-        h = w[i] * (wd2.sum() - wd2[i]) - w2[i]
+        # Exact line search along y_i + α(e_u − e_v), then the O(nK) updates of G.
+        wi = w[i]
+        d = y[u] - y[v]  # (n,)  Y_uj − Y_vj
+        wd = w * d
+        h = wi * (float(np.dot(wd, d)) - wd[i] * d[i]) - w2[i]
         yv = y[v, i]
         alpha = yv if h <= 0 else min(gam / h, yv)
         dj = -4.0 * gam * alpha + 2.0 * h * alpha * alpha
-        da = (alpha * w[i]) * w * d
+        da = (alpha * wi) * wd  # δA_ij = α w_i w_j (Y_uj − Y_vj), j ≠ i
         da[i] = 0.0
         yi_old = y[:, i].copy()
         y[u, i] += alpha
@@ -631,14 +636,16 @@ def solve_consensus(
         else:
             y[v, i] -= alpha
         pen[u, i] = 0.0
-        a_new = y[:, i] @ y
-        a_new -= coassoc.row(i)
-        a_new *= w[i] * w
-        a_new[i] = -0.5 * w2[i]
-        dger(-1.0, da, yi_old, a=g.T, overwrite_a=1)  # G -= yi_old ⊗ δa, in place
-        g[u] -= alpha * a_new
-        g[v] += alpha * a_new
-        g[:, i] = -(y @ a_new)
+        # b = A_i· / w_i with A_ij = w_i w_j (y_iᵀy_j − c̄_ij), A_ii = −½ w_i²
+        b = y[:, i] @ y
+        b -= coassoc.counts[i] * inv_t
+        b *= w
+        b[i] = -0.5 * wi
+        dger(-1.0, da, yi_old, a=g.T, overwrite_a=1)  # G −= y_i,old ⊗ δA_i·, in place
+        t = (alpha * wi) * b
+        g[u] -= t
+        g[v] += t
+        g[:, i] = -wi * (y @ b)
         return dj
 
     while it < max_iter:

@@ -168,7 +168,10 @@ def edge_graph(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
     w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
     n = len(v)
     g = sp.coo_matrix(
-        (np.concatenate([w, w]), (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]]))),
+        (
+            np.concatenate([w, w]),
+            (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]])),
+        ),
         shape=(n, n),
     )
     return g.tocsr()
@@ -279,13 +282,17 @@ class GeodesicCache:
                 self._check(rows, (len(sources), n), dtype, rows_p)
                 return rows
         except (OSError, ValueError, EOFError) as exc:
-            warnings.warn(f"{self.root}: ignoring bad geodesic cache entry {key[:16]} ({exc})", stacklevel=3)
+            warnings.warn(
+                f"{self.root}: ignoring bad geodesic cache entry {key[:16]} ({exc})", stacklevel=3
+            )
         return None
 
     @staticmethod
     def _check(a: NDArray, shape: tuple[int, int], dtype: Any, path: Path) -> None:
         if a.shape != shape or a.dtype != np.dtype(dtype):
-            raise ValueError(f"{path.name}: expected {shape} {np.dtype(dtype)}, found {a.shape} {a.dtype}")
+            raise ValueError(
+                f"{path.name}: expected {shape} {np.dtype(dtype)}, found {a.shape} {a.dtype}"
+            )
 
     def save(self, key: str, sources: NDArray[np.int64] | None, rows: NDArray) -> Path:
         """Write rows for ``sources`` (None: the full matrix) atomically; returns the path."""
@@ -346,7 +353,9 @@ class GeodesicRows:
     uses ``rows[b, a]`` (symmetry); a pair with neither raises ``KeyError``.
     """
 
-    def __init__(self, rows: ArrayLike, sources: ArrayLike | None = None, method: str = "precomputed") -> None:
+    def __init__(
+        self, rows: ArrayLike, sources: ArrayLike | None = None, method: str = "precomputed"
+    ) -> None:
         r = np.asarray(rows)
         if r.ndim != 2:
             raise ValueError(f"rows must be an ndarray of shape (s, n), got {r.shape}")
@@ -450,7 +459,9 @@ def _import_pp3d():
     try:
         import potpourri3d as pp3d
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("this geodesic method needs potpourri3d: pip install potpourri3d") from exc
+        raise ImportError(
+            "this geodesic method needs potpourri3d: pip install potpourri3d"
+        ) from exc
     return pp3d
 
 
@@ -529,7 +540,10 @@ class GeodesicSolver:
         }[self.kind]
 
     def __repr__(self) -> str:
-        return f"GeodesicSolver(n_vertices={self.n_vertices}, method={self.kind!r}, rows_held={len(self._src)})"
+        return (
+            f"GeodesicSolver(n_vertices={self.n_vertices}, method={self.kind!r}, "
+            f"rows_held={len(self._src)})"
+        )
 
     @property
     def key(self) -> str:
@@ -570,14 +584,18 @@ class GeodesicSolver:
         s = self._solver()
         if self.kind == "dijkstra":
             for lo in range(0, len(src), self.chunk_size):
-                out[lo : lo + self.chunk_size] = dijkstra(s, directed=False, indices=src[lo : lo + self.chunk_size])
+                out[lo : lo + self.chunk_size] = dijkstra(
+                    s, directed=False, indices=src[lo : lo + self.chunk_size]
+                )
         elif self.kind == "heat":
             for i, v in enumerate(src):
                 out[i] = s.compute_distance(int(v))
         elif self.kind == "exact":
             f32 = self.faces.astype(np.int32)
             for i, v in enumerate(src):
-                out[i] = s.compute_gdist(self.vertices, f32, source_indices=np.array([v], dtype=np.int32))
+                out[i] = s.compute_gdist(
+                    self.vertices, f32, source_indices=np.array([v], dtype=np.int32)
+                )
         else:  # edgeflip: pair by pair
             allv = np.arange(n, dtype=np.int64)
             for i, v in enumerate(src):
@@ -597,12 +615,18 @@ class GeodesicSolver:
             self.cache.save(self.key, None if full else src, rows)
         return rows
 
-    def iter_rows(self, sources: ArrayLike | None = None, chunk_size: int | None = None) -> Iterator[tuple[NDArray[np.int64], NDArray]]:
+    def iter_rows(
+        self, sources: ArrayLike | None = None, chunk_size: int | None = None
+    ) -> Iterator[tuple[NDArray[np.int64], NDArray]]:
         """Yield ``(sources_chunk (c,), rows_chunk (c, n))`` without storing anything.
 
         Rows already held in memory are served from there.
         """
-        src = np.arange(self.n_vertices) if sources is None else _indices(sources, self.n_vertices, "sources").ravel()
+        src = (
+            np.arange(self.n_vertices)
+            if sources is None
+            else _indices(sources, self.n_vertices, "sources").ravel()
+        )
         c = chunk_size or self.chunk_size
         for lo in range(0, len(src), c):
             chunk = src[lo : lo + c]
@@ -652,11 +676,20 @@ class GeodesicSolver:
         Returns
         -------
         ndarray of shape (s, n), ``self.dtype``
-            ``rows[i, j] = d(sources[i], j)``; ``rows[i, sources[i]] = 0``.
+            ``rows[i, j] = d(sources[i], j)``; ``rows[i, sources[i]] = 0``. With
+            ``sources=None`` and ``keep_rows`` a read-only view of the held matrix.
         """
-        src = np.arange(self.n_vertices) if sources is None else _indices(sources, self.n_vertices, "sources").ravel()
+        src = (
+            np.arange(self.n_vertices)
+            if sources is None
+            else _indices(sources, self.n_vertices, "sources").ravel()
+        )
         if self.keep_rows and self.kind != "edgeflip":
             self.prefetch(src)
+            if sources is None:  # all rows held: a read-only view, no 2nd copy
+                view = self._rows.view()
+                view.flags.writeable = False
+                return view
             pos, _ = self._held(src)
             return self._rows[pos]
         uniq, inv = np.unique(src, return_inverse=True)
@@ -709,19 +742,21 @@ class GeodesicSolver:
         Parameters
         ----------
         mode : {"exhaustive", "sweep"}
-            ``"exhaustive"`` (default, the definition) takes the maximum over all n rows,
-            streamed in chunks (served from memory where held). ``"sweep"`` is the iterated
-            farthest-point heuristic from ``start`` (``n_sweeps`` rows), a lower bound that is
-            usually exact on elongated shapes.
+            ``"exhaustive"`` (default, the definition) takes the maximum over all n rows
+            (computed and kept when ``keep_rows``, else streamed in chunks). ``"sweep"`` is
+            the iterated farthest-point heuristic from ``start`` (``n_sweeps`` rows), a lower
+            bound that is usually exact on elongated shapes.
         """
         if mode == "exhaustive":
+            if self.keep_rows and self.kind != "edgeflip":
+                self.prefetch(np.arange(self.n_vertices))
             if len(self._src) == self.n_vertices:
                 return float(np.max(self._rows))
             return float(max(np.max(r) for _, r in self.iter_rows()))
         if mode == "sweep":
             best, v = 0.0, int(start)
             for _ in range(max(1, n_sweeps)):
-                (_, row), = self.iter_rows(np.array([v]))
+                ((_, row),) = self.iter_rows(np.array([v]))
                 v = int(np.argmax(row[0]))
                 best = max(best, float(row[0, v]))
             return best
@@ -767,7 +802,9 @@ def geodesic_matrix(
     -------
     ndarray of shape (s, n), ``dtype``
     """
-    solver = GeodesicSolver(vertices, faces, method, dtype=dtype, cache=cache, keep_rows=False, **solver_kw)
+    solver = GeodesicSolver(
+        vertices, faces, method, dtype=dtype, cache=cache, keep_rows=False, **solver_kw
+    )
     return solver.rows(sources)
 
 
@@ -801,7 +838,11 @@ def normaliser(
     if kind == "sqrt_area":
         return float(np.sqrt(surface_area(vertices, faces)))
     if kind == "diameter":
-        solver = geodesic if geodesic is not None else GeodesicSolver(vertices, faces, method, keep_rows=False)
+        solver = (
+            geodesic
+            if geodesic is not None
+            else GeodesicSolver(vertices, faces, method, keep_rows=False)
+        )
         return solver.diameter(mode, **diameter_kw)
     if kind == "none":
         return 1.0

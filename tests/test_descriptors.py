@@ -1,0 +1,74 @@
+"""Descriptor presets: shapes, names, invariances, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from torch_awft import ConfigError, load_mesh, precompute
+from torch_awft.descriptors import PRESETS, compute_descriptor, preset_config
+
+EXPECTED_CHANNELS = {
+    "paper-awft": 100, "paper-awft80": 80, "paper-wft": 50, "wft": 10, "bmm": 200,
+    "segmentation": 400, "saliency": 60, "hks": 100, "wks": 100, "gps": 20,
+}
+
+
+@pytest.fixture(scope="module")
+def shape():
+    s = trimesh.creation.icosphere(subdivisions=3)
+    v = s.vertices * np.array([1.0, 0.7, 0.5])
+    v = v * (1 + 0.1 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]))
+    return load_mesh(v, s.faces, source="<bumpy>")
+
+
+@pytest.fixture(scope="module")
+def bases(shape):
+    cfg = preset_config("saliency").replace()  # 12 angles at α=300 ...
+    b_sal = precompute(shape, config=cfg)
+    b = precompute(shape, config=preset_config("paper-awft"))
+    return {"saliency": b_sal, "default": b}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_CHANNELS))
+def test_preset_shapes_and_names(shape, bases, name):
+    b = bases["saliency"] if name == "saliency" else bases["default"]
+    desc, names = compute_descriptor(shape, name, bases=b)
+    assert desc.shape == (shape.n_vertices, EXPECTED_CHANNELS[name])
+    assert len(names) == desc.shape[1] and len(set(names)) == len(names) or name == "paper-awft"
+    assert np.isfinite(desc).all()
+    if PRESETS[name].normalize and PRESETS[name].kind == "transform":
+        np.testing.assert_allclose(np.linalg.norm(desc, axis=0), 1.0, rtol=1e-10)
+
+
+def test_paper_awft_duplicates_the_isotropic_block(shape, bases):
+    desc, _ = compute_descriptor(shape, "paper-awft", bases=bases["default"])
+    np.testing.assert_allclose(desc[:, 0:5], desc[:, 5:10], atol=1e-12)
+    d80, _ = compute_descriptor(shape, "paper-awft80", bases=bases["default"])
+    np.testing.assert_allclose(d80[:, :40], desc[:, 10:50], atol=1e-12)
+
+
+def test_awft_is_invariant_to_rigid_motion_and_scale(shape, bases):
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    moved = load_mesh(2.0 * shape.vertices @ q.T + 5.0, shape.faces)
+    a, _ = compute_descriptor(shape, "paper-awft80", bases=bases["default"])
+    b, _ = compute_descriptor(moved, "paper-awft80")
+    np.testing.assert_allclose(b, a, atol=1e-6)
+
+
+def test_float32_matches_float64(shape, bases):
+    a, _ = compute_descriptor(shape, "paper-awft80", bases=bases["default"])
+    b, _ = compute_descriptor(shape, "paper-awft80", bases=bases["default"],
+                              dtype=torch.float32)
+    assert np.abs(a - b).max() < 1e-5
+
+
+def test_errors(shape, bases):
+    with pytest.raises(ConfigError, match="unknown preset"):
+        compute_descriptor(shape, "sift", bases=bases["default"])
+    small = bases["default"].truncate(10)
+    with pytest.raises(ConfigError, match="needs 200 eigenpairs"):
+        compute_descriptor(shape, "paper-awft", bases=small)

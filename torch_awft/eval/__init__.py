@@ -1,0 +1,121 @@
+"""Matching evaluation (protocols §3): geodesics, CMC / ROC / CQC, reports and figures.
+
+Layer 3: numpy / scipy on plain arrays, no torch import, so it scores the descriptors of any
+library. :mod:`~torch_awft.eval.plots` (matplotlib) is not imported here; import it
+explicitly.
+
+Quick use::
+
+    from torch_awft.eval import GeodesicSolver, evaluate_pair
+    geo = GeodesicSolver(mesh_y.vertices, mesh_y.faces)            # heat method
+    res = evaluate_pair(desc_x, desc_y, gt, gt_sym, geo, geo.normaliser("sqrt_area"))
+    res["metrics"]["cmc@1"], res["metrics"]["mean_error"]
+"""
+
+from torch_awft.eval.geodesics import (
+    GEODESIC_METHODS,
+    NORMALISERS,
+    GeodesicCache,
+    GeodesicRows,
+    GeodesicSolver,
+    as_geodesic,
+    dijkstra_distances,
+    edge_graph,
+    geodesic_diameter,
+    geodesic_matrix,
+    normaliser,
+    surface_area,
+)
+from torch_awft.eval.matching import (
+    CQC_THRESHOLDS,
+    DEFAULT_MAX_RANK,
+    NORMALIZATIONS,
+    ROC_FPR_GRID,
+    ROC_NEGATIVES,
+    SYMMETRIC_MODES,
+    GeodesicErrors,
+    MatchStatistics,
+    RocCurve,
+    cmc,
+    cmc_from_ranks,
+    cqc,
+    cqc_auc,
+    cqc_curve,
+    equal_error_rate,
+    geodesic_errors,
+    match_ranks,
+    match_statistics,
+    mean_geodesic_error,
+    nearest_neighbours,
+    normalize_descriptors,
+    pair_errors,
+    random_queries,
+    roc,
+    roc_auc,
+    roc_from_distances,
+    roc_from_histograms,
+    symmetric_flip_rate,
+    tpr_at_fpr,
+)
+from torch_awft.eval.report import (
+    HEADLINE,
+    METRIC_NAMES,
+    EvaluationResults,
+    Pair,
+    PairRecord,
+    evaluate_methods,
+    evaluate_pair,
+    read_curves_csv,
+)
+
+__all__ = [
+    "CQC_THRESHOLDS",
+    "DEFAULT_MAX_RANK",
+    "GEODESIC_METHODS",
+    "HEADLINE",
+    "METRIC_NAMES",
+    "NORMALISERS",
+    "NORMALIZATIONS",
+    "ROC_FPR_GRID",
+    "ROC_NEGATIVES",
+    "SYMMETRIC_MODES",
+    "EvaluationResults",
+    "GeodesicCache",
+    "GeodesicErrors",
+    "GeodesicRows",
+    "GeodesicSolver",
+    "MatchStatistics",
+    "Pair",
+    "PairRecord",
+    "RocCurve",
+    "as_geodesic",
+    "cmc",
+    "cmc_from_ranks",
+    "cqc",
+    "cqc_auc",
+    "cqc_curve",
+    "dijkstra_distances",
+    "edge_graph",
+    "equal_error_rate",
+    "evaluate_methods",
+    "evaluate_pair",
+    "geodesic_diameter",
+    "geodesic_errors",
+    "geodesic_matrix",
+    "match_ranks",
+    "match_statistics",
+    "mean_geodesic_error",
+    "nearest_neighbours",
+    "normalize_descriptors",
+    "normaliser",
+    "pair_errors",
+    "random_queries",
+    "read_curves_csv",
+    "roc",
+    "roc_auc",
+    "roc_from_distances",
+    "roc_from_histograms",
+    "surface_area",
+    "symmetric_flip_rate",
+    "tpr_at_fpr",
+]

@@ -1,0 +1,626 @@
+"""Evaluate descriptors over pairs of shapes and write CSV curves and Markdown tables.
+
+Layer 3 (numpy on plain arrays; tqdm for the optional progress bar; no torch). Inputs are
+descriptor arrays of any method, so the CLI (or a notebook) only has to load shapes, compute
+descriptors and ground truth, and hand them over.
+
+Entry points
+------------
+:func:`evaluate_pair`
+    Every metric of protocols §3.2–§3.5 for one (X, Y) pair, as a dict.
+:class:`Pair`, :func:`evaluate_methods`
+    Loop over pairs × methods (one tqdm bar, ``progress`` switch) into
+    :class:`EvaluationResults`.
+:class:`EvaluationResults`
+    Per-pair records, mean curves per method (optionally per pair group such as FAUST's
+    intra-/inter-subject subsets), and writers: ``curves.csv`` (long format ``method, pair,
+    curve, x, y``), ``pairs.csv`` (per-pair headline numbers), ``summary.csv`` and
+    ``summary.md`` (headline table per method). :func:`read_curves_csv` reads the curves back
+    for :mod:`torch_awft.eval.plots`.
+
+Curves (names in the CSV)
+-------------------------
+``cmc`` / ``cmc_sym``: x = rank 1..R, y = hit rate. ``roc`` / ``roc_sym``: x = FPR on
+:data:`~torch_awft.eval.matching.ROC_FPR_GRID`, y = TPR (vertical averaging). ``cqc`` /
+``cqc_sym`` (per-map) / ``cqc_sym_pointwise``: x = normalised geodesic error threshold, y =
+fraction of queries. Means over pairs weight each pair equally.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from torch_awft.eval.geodesics import as_geodesic
+from torch_awft.eval.matching import (
+    CQC_THRESHOLDS,
+    DEFAULT_MAX_RANK,
+    ROC_FPR_GRID,
+    SYMMETRIC_MODES,
+    cmc_from_ranks,
+    cqc_auc,
+    cqc_curve,
+    match_statistics,
+    pair_errors,
+)
+
+__all__ = [
+    "HEADLINE",
+    "METRIC_NAMES",
+    "EvaluationResults",
+    "Pair",
+    "PairRecord",
+    "evaluate_methods",
+    "evaluate_pair",
+    "read_curves_csv",
+]
+
+#: Columns of the Markdown table: (metric key, column label, scale factor).
+HEADLINE: tuple[tuple[str, str, float], ...] = (
+    ("cmc@1", "CMC@1", 1.0),
+    ("cmc@10", "CMC@10", 1.0),
+    ("cmc_sym@1", "sym CMC@1", 1.0),
+    ("roc_auc", "ROC AUC", 1.0),
+    ("roc_eer", "EER", 1.0),
+    ("cqc@0.05", "CQC@0.05", 1.0),
+    ("cqc@0.1", "CQC@0.10", 1.0),
+    ("mean_error", "100·ē", 100.0),
+    ("mean_error_sym", "100·ē sym", 100.0),
+    ("flip_rate", "flip rate", 1.0),
+    ("map_flipped", "flipped maps", 1.0),
+)
+
+#: Every scalar metric :func:`evaluate_pair` reports (NaN where not computable).
+METRIC_NAMES: tuple[str, ...] = (
+    "n_queries",
+    "cmc@1",
+    "cmc@10",
+    "cmc_sym@1",
+    "cmc_sym@10",
+    "roc_auc",
+    "roc_eer",
+    "roc_tpr@1e-2",
+    "roc_tpr@1e-3",
+    "roc_sym_auc",
+    "roc_sym_eer",
+    "cqc@0",
+    "cqc@0.05",
+    "cqc@0.1",
+    "cqc@0.25",
+    "cqc_auc@0.25",
+    "mean_error",
+    "cqc_sym@0",
+    "cqc_sym@0.05",
+    "cqc_sym@0.1",
+    "cqc_sym@0.25",
+    "cqc_sym_auc@0.25",
+    "mean_error_sym",
+    "mean_error_sym_pointwise",
+    "flip_rate",
+    "map_flipped",
+)
+
+_CQC_AT = (0.0, 0.05, 0.1, 0.25)
+
+
+def _fmt_r(r: float) -> str:
+    return f"{r:g}"
+
+
+# --------------------------------------------------------------------------------------------
+# One pair
+# --------------------------------------------------------------------------------------------
+
+
+def evaluate_pair(
+    desc_x: ArrayLike,
+    desc_y: ArrayLike,
+    gt: ArrayLike,
+    gt_sym: ArrayLike | None = None,
+    geodesic_y: Any = None,
+    normaliser: float = 1.0,
+    *,
+    queries: ArrayLike | None = None,
+    max_rank: int = DEFAULT_MAX_RANK,
+    thresholds: ArrayLike | None = None,
+    negatives: str | None = "sampled",
+    n_negatives: int = 100,
+    seed: int | np.random.Generator = 0,
+    exclude_radius: float | None = None,
+    normalize: str = "column_l2",
+    symmetric: str = "per_map",
+    flip_exclusion: float = 0.1,
+    roc_grid: ArrayLike = ROC_FPR_GRID,
+    n_bins: int = 1 << 16,
+    chunk_size: int | None = None,
+    keep_matches: bool = False,
+) -> dict[str, Any]:
+    """All matching metrics of one pair (protocols §3.2–§3.5) from one pass over the distances.
+
+    Parameters
+    ----------
+    desc_x : ndarray of shape (n, c), float
+        Descriptors of the query shape X.
+    desc_y : ndarray of shape (m, c), float
+        Descriptors of the target shape Y.
+    gt : ndarray of shape (q,), int
+        π(x) per query (q = n when ``queries`` is None).
+    gt_sym : ndarray of shape (q,), int, optional
+        s_Y(π(x)); enables the symmetric CMC / ROC / CQC and the flip rate.
+    geodesic_y : GeodesicSolver, GeodesicRows, (m, m) ndarray or callable, optional
+        Geodesics of Y; without it the CQC metrics are NaN.
+    normaliser : float
+        Z_Y (default protocol: √A_Y, :func:`~torch_awft.eval.geodesics.normaliser`).
+    queries : ndarray of shape (q,), int, optional
+    max_rank : CMC length (100).
+    thresholds : CQC thresholds (:data:`~torch_awft.eval.matching.CQC_THRESHOLDS`).
+    negatives, n_negatives, seed, exclude_radius, n_bins :
+        ROC negatives, see :func:`~torch_awft.eval.matching.match_statistics`
+        (``negatives=None`` skips the ROC).
+    normalize : descriptor normalisation ("column_l2", "zscore", "none").
+    symmetric : {"per_map", "pointwise"}
+        Which symmetric CQC feeds ``cqc_sym`` / ``mean_error_sym`` (both curves are stored).
+    flip_exclusion : float
+        Flip-rate exclusion, in units of Z_Y (0.1).
+    roc_grid : FPR grid on which the ROC curve is stored.
+    chunk_size : queries per distance block.
+    keep_matches : also return the nearest-neighbour map.
+
+    Returns
+    -------
+    dict
+        ``"metrics"``: {name: float} for every name in :data:`METRIC_NAMES`;
+        ``"curves"``: {name: (x (r,) float64, y (r,) float64)};
+        ``"settings"``: the protocol choices used (geodesic method, normaliser, negatives, ...);
+        ``"matches"``: (q,) int64 when ``keep_matches``.
+    """
+    if symmetric not in SYMMETRIC_MODES:
+        raise ValueError(f"symmetric must be one of {SYMMETRIC_MODES}, got {symmetric!r}")
+    thr = CQC_THRESHOLDS if thresholds is None else np.asarray(thresholds, np.float64)
+    grid = np.asarray(roc_grid, np.float64)
+    lookup = as_geodesic(geodesic_y) if geodesic_y is not None else None
+    st = match_statistics(
+        desc_x,
+        desc_y,
+        gt,
+        queries=queries,
+        gt_sym=gt_sym,
+        normalize=normalize,
+        negatives=negatives,
+        n_negatives=n_negatives,
+        seed=seed,
+        exclude_radius=exclude_radius,
+        geodesic=lookup,
+        normaliser=normaliser,
+        n_bins=n_bins,
+        chunk_size=chunk_size,
+    )
+    has_sym = st.gt_sym is not None
+    m: dict[str, float] = dict.fromkeys(METRIC_NAMES, math.nan)
+    curves: dict[str, tuple[NDArray, NDArray]] = {}
+    m["n_queries"] = float(len(st.queries))
+
+    ranks_x = np.arange(1, max_rank + 1, dtype=np.float64)
+    c = cmc_from_ranks(st.ranks, max_rank)
+    curves["cmc"] = (ranks_x, c)
+    m["cmc@1"] = float(c[0])
+    m["cmc@10"] = float(c[min(9, max_rank - 1)]) if max_rank >= 10 else math.nan
+    if has_sym:
+        cs = cmc_from_ranks(st.ranks_sym, max_rank)
+        curves["cmc_sym"] = (ranks_x, cs)
+        m["cmc_sym@1"] = float(cs[0])
+        m["cmc_sym@10"] = float(cs[9]) if max_rank >= 10 else math.nan
+
+    if negatives is not None:
+        r = st.roc()
+        curves["roc"] = (grid, r.on_grid(grid))
+        m["roc_auc"], m["roc_eer"] = r.auc, r.eer
+        m["roc_tpr@1e-2"], m["roc_tpr@1e-3"] = float(r.tpr_at(1e-2)), float(r.tpr_at(1e-3))
+        if has_sym:
+            rs = st.roc(symmetric=True)
+            curves["roc_sym"] = (grid, rs.on_grid(grid))
+            m["roc_sym_auc"], m["roc_sym_eer"] = rs.auc, rs.eer
+
+    if lookup is not None:
+        err = pair_errors(st.matches, st.gt, lookup, normaliser, st.gt_sym)
+        variants = [("", err.exact)]
+        if has_sym:
+            variants.append(("_sym", err.symmetric(symmetric)))
+            curves["cqc_sym_pointwise"] = (thr, cqc_curve(err.symmetric("pointwise"), thr))
+            m["mean_error_sym_pointwise"] = float(np.mean(err.symmetric("pointwise")))
+            m["flip_rate"] = err.flip_rate(flip_exclusion)
+            m["map_flipped"] = float(err.map_flipped)
+        for suffix, e in variants:
+            curve = cqc_curve(e, thr)
+            curves[f"cqc{suffix}"] = (thr, curve)
+            for rr in _CQC_AT:
+                m[f"cqc{suffix}@{_fmt_r(rr)}"] = float(np.mean(e <= rr))
+            m[f"mean_error{suffix}"] = float(np.mean(e))
+            if thr[0] <= 0 and thr[-1] >= 0.25 - 1e-12:
+                m[f"cqc{suffix}_auc@0.25"] = cqc_auc(thr, curve, 0.25)
+
+    settings = {
+        "normalize": normalize,
+        "queries": "all" if queries is None else "subset",
+        "n_queries": int(len(st.queries)),
+        "negatives": negatives,
+        "n_negatives": n_negatives if negatives == "sampled" else None,
+        "seed": seed if isinstance(seed, int) else "generator",
+        "exclude_radius": exclude_radius,
+        "symmetric": symmetric if has_sym else None,
+        "flip_exclusion": flip_exclusion if has_sym else None,
+        "geodesic": getattr(lookup, "method", None) if lookup is not None else None,
+        "normaliser": float(normaliser),
+    }
+    out: dict[str, Any] = {"metrics": m, "curves": curves, "settings": settings}
+    if keep_matches:
+        out["matches"] = st.matches
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Many pairs, many methods
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One evaluation pair (query shape ``x``, target shape ``y``).
+
+    Attributes
+    ----------
+    x, y : str
+        Shape names used to look the descriptors up.
+    gt : ndarray of shape (q,), int
+        π(x) per query.
+    gt_sym : ndarray of shape (q,), int, optional
+        s_Y(π(x)).
+    geodesic : GeodesicSolver, GeodesicRows, (m, m) ndarray or callable, optional
+        Geodesics of ``y``; share one solver between the pairs with the same target so its
+        rows are computed once.
+    normaliser : float
+        Z_Y.
+    normaliser_kind : str
+        How Z_Y was obtained ("sqrt_area", "diameter", ...), for the report.
+    queries : ndarray of shape (q,), int, optional
+    name : str, optional
+        Defaults to ``"x-y"``.
+    groups : tuple of str
+        Subsets this pair belongs to (e.g. ``("intra",)``), summarised separately.
+    """
+
+    x: str
+    y: str
+    gt: NDArray[np.int64]
+    gt_sym: NDArray[np.int64] | None = None
+    geodesic: Any = None
+    normaliser: float = 1.0
+    normaliser_kind: str = "sqrt_area"
+    queries: NDArray[np.int64] | None = None
+    name: str | None = None
+    groups: tuple[str, ...] = ()
+
+    @property
+    def label(self) -> str:
+        """The pair's name in reports."""
+        return self.name or f"{self.x}-{self.y}"
+
+
+@dataclass(frozen=True)
+class PairRecord:
+    """The result of one (method, pair)."""
+
+    method: str
+    pair: str
+    x: str
+    y: str
+    groups: tuple[str, ...]
+    metrics: dict[str, float]
+    curves: dict[str, tuple[NDArray, NDArray]]
+    settings: dict[str, Any]
+
+
+DescriptorSource = Mapping[str, Any] | Callable[[str], Any]
+
+
+def _lookup_descriptors(source: DescriptorSource, shape: str, method: str) -> Any:
+    if isinstance(source, Mapping):
+        if shape not in source:
+            raise KeyError(f"method {method!r} has no descriptors for shape {shape!r}")
+        return source[shape]
+    if callable(source):
+        return source(shape)
+    raise TypeError(
+        f"descriptors of method {method!r} must be a mapping shape -> (n, c) ndarray or a "
+        f"callable, got {type(source).__name__}"
+    )
+
+
+def evaluate_methods(
+    descriptors: Mapping[str, DescriptorSource],
+    pairs: Iterable[Pair],
+    *,
+    progress: bool = True,
+    **pair_kw: Any,
+) -> EvaluationResults:
+    """Evaluate every method on every pair.
+
+    Parameters
+    ----------
+    descriptors : {method: {shape name: ndarray of shape (n, c)} or callable(shape) -> ndarray}
+        Descriptors per method and shape (any library; torch tensors must be converted with
+        ``.numpy()`` first). A callable is called once per (method, pair side).
+    pairs : iterable of :class:`Pair`
+        Ordering pairs by target shape keeps each target's geodesic rows reused.
+    progress : show a tqdm bar over pairs (default True).
+    **pair_kw : passed to :func:`evaluate_pair` (``negatives``, ``seed``, ``symmetric``, ...).
+
+    Returns
+    -------
+    EvaluationResults
+    """
+    pairs = list(pairs)
+    methods = list(descriptors)
+    if not methods:
+        raise ValueError("no methods to evaluate")
+    from tqdm import tqdm
+
+    records: list[PairRecord] = []
+    for p in tqdm(pairs, desc="evaluate", unit="pair", disable=not progress):
+        for method in methods:
+            src = descriptors[method]
+            res = evaluate_pair(
+                _lookup_descriptors(src, p.x, method),
+                _lookup_descriptors(src, p.y, method),
+                p.gt,
+                p.gt_sym,
+                p.geodesic,
+                p.normaliser,
+                queries=p.queries,
+                **pair_kw,
+            )
+            res["settings"]["normaliser_kind"] = p.normaliser_kind
+            records.append(
+                PairRecord(
+                    method,
+                    p.label,
+                    p.x,
+                    p.y,
+                    tuple(p.groups),
+                    res["metrics"],
+                    res["curves"],
+                    res["settings"],
+                )
+            )
+    return EvaluationResults(records)
+
+
+@dataclass
+class EvaluationResults:
+    """Per-pair records of :func:`evaluate_methods`, with aggregation and writers."""
+
+    records: list[PairRecord] = field(default_factory=list)
+
+    @property
+    def methods(self) -> list[str]:
+        """Methods in order of first appearance."""
+        return list(dict.fromkeys(r.method for r in self.records))
+
+    @property
+    def groups(self) -> list[str]:
+        """Pair groups in order of first appearance."""
+        return list(dict.fromkeys(g for r in self.records for g in r.groups))
+
+    def select(self, method: str | None = None, group: str | None = None) -> list[PairRecord]:
+        """Records of one method and/or group (None: all)."""
+        return [
+            r
+            for r in self.records
+            if (method is None or r.method == method) and (group is None or group in r.groups)
+        ]
+
+    def mean_curves(
+        self, method: str, group: str | None = None
+    ) -> dict[str, tuple[NDArray, NDArray]]:
+        """Mean over pairs of each curve of ``method`` ({name: (x (r,), mean y (r,))})."""
+        recs = self.select(method, group)
+        out: dict[str, tuple[NDArray, NDArray]] = {}
+        names = dict.fromkeys(n for r in recs for n in r.curves)
+        for name in names:
+            have = [r.curves[name] for r in recs if name in r.curves]
+            x = have[0][0]
+            if any(len(h[0]) != len(x) or not np.allclose(h[0], x) for h in have):
+                raise ValueError(f"curve {name!r} of {method!r} has different x grids across pairs")
+            out[name] = (x, np.mean([h[1] for h in have], axis=0))
+        return out
+
+    def all_mean_curves(
+        self, group: str | None = None
+    ) -> dict[str, dict[str, tuple[NDArray, NDArray]]]:
+        """{method: mean curves} (see :meth:`mean_curves`)."""
+        return {m: self.mean_curves(m, group) for m in self.methods if self.select(m, group)}
+
+    def summary(self, group: str | None = None) -> dict[str, dict[str, float]]:
+        """{method: {metric: mean over pairs (NaN-skipping), "pairs": count}}."""
+        out: dict[str, dict[str, float]] = {}
+        for method in self.methods:
+            recs = self.select(method, group)
+            if not recs:
+                continue
+            row: dict[str, float] = {"pairs": float(len(recs))}
+            for name in METRIC_NAMES:
+                vals = np.array([r.metrics.get(name, math.nan) for r in recs], dtype=np.float64)
+                row[name] = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
+            out[method] = row
+        return out
+
+    def settings(self) -> dict[str, list[Any]]:
+        """Distinct values of each protocol setting over all records."""
+        keys = dict.fromkeys(k for r in self.records for k in r.settings)
+        out: dict[str, list[Any]] = {}
+        for k in keys:
+            vals = []
+            for r in self.records:
+                v = r.settings.get(k)
+                if k == "normaliser" or k == "n_queries":
+                    continue
+                if v not in vals:
+                    vals.append(v)
+            if vals:
+                out[k] = vals
+        return out
+
+    # -- writers -------------------------------------------------------------------------------
+
+    def write_curves_csv(self, path: str | os.PathLike) -> Path:
+        """Every curve of every record, long format ``method, pair, curve, x, y``."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["method", "pair", "curve", "x", "y"])
+            for r in self.records:
+                for name, (x, y) in r.curves.items():
+                    w.writerows(
+                        (r.method, r.pair, name, f"{a:.10g}", f"{b:.10g}")
+                        for a, b in zip(x, y, strict=True)
+                    )
+        return path
+
+    def write_pairs_csv(self, path: str | os.PathLike) -> Path:
+        """One row per (method, pair): shapes, groups, every metric of :data:`METRIC_NAMES`."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["method", "pair", "x", "y", "groups", *METRIC_NAMES])
+            for r in self.records:
+                w.writerow(
+                    [
+                        r.method,
+                        r.pair,
+                        r.x,
+                        r.y,
+                        ";".join(r.groups),
+                        *(f"{r.metrics.get(k, math.nan):.10g}" for k in METRIC_NAMES),
+                    ]
+                )
+        return path
+
+    def write_summary_csv(
+        self, path: str | os.PathLike, groups: Sequence[str | None] | None = None
+    ) -> Path:
+        """Mean metrics per (group, method); group ``all`` is every pair."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        groups = [None, *self.groups] if groups is None else list(groups)
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["group", "method", "pairs", *METRIC_NAMES])
+            for g in groups:
+                for method, row in self.summary(g).items():
+                    w.writerow(
+                        [
+                            g or "all",
+                            method,
+                            int(row["pairs"]),
+                            *(f"{row[k]:.10g}" for k in METRIC_NAMES),
+                        ]
+                    )
+        return path
+
+    def markdown_table(
+        self,
+        group: str | None = None,
+        columns: Sequence[tuple[str, str, float]] = HEADLINE,
+        digits: int = 3,
+    ) -> str:
+        """A Markdown table of headline numbers, one row per method (means over pairs)."""
+        head = ["method", "pairs", *(label for _, label, _ in columns)]
+        lines = [
+            "| " + " | ".join(head) + " |",
+            "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|",
+        ]
+        for method, row in self.summary(group).items():
+            cells = [method, str(int(row["pairs"]))]
+            for key, _, scale in columns:
+                v = row.get(key, math.nan)
+                cells.append("–" if not np.isfinite(v) else f"{v * scale:.{digits}f}")
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+    def markdown(
+        self, title: str = "Matching evaluation", groups: Sequence[str | None] | None = None
+    ) -> str:
+        """A Markdown report: the protocol settings, then one table per group (``all`` first)."""
+        groups = [None, *self.groups] if groups is None else list(groups)
+        out = [f"# {title}", ""]
+        for k, vals in self.settings().items():
+            out.append(f"- {k}: " + ", ".join(str(v) for v in vals))
+        out += [
+            "- CMC: fraction of queries with the ground truth among the k nearest descriptors; "
+            "sym: ground truth or its mirror image",
+            "- CQC@r: fraction of nearest-neighbour matches with geodesic error ≤ r·Z_Y; "
+            "100·ē: mean error ×100",
+            "- flip rate: queries nearer to the mirror image than to the truth (excluding "
+            "points near the symmetry plane); flipped maps: pairs whose mirrored ground truth "
+            "fits better",
+            "",
+        ]
+        for g in groups:
+            if not self.select(group=g):
+                continue
+            out += [f"## {g or 'all pairs'}", "", self.markdown_table(g), ""]
+        return "\n".join(out)
+
+    def write_markdown(self, path: str | os.PathLike, **kw: Any) -> Path:
+        """Write :meth:`markdown` to ``path``."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(self.markdown(**kw) + "\n", encoding="utf-8")
+        return path
+
+    def write(self, out_dir: str | os.PathLike, prefix: str = "") -> dict[str, Path]:
+        """Write ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md`` to ``out_dir``."""
+        d = Path(out_dir)
+        return {
+            "curves": self.write_curves_csv(d / f"{prefix}curves.csv"),
+            "pairs": self.write_pairs_csv(d / f"{prefix}pairs.csv"),
+            "summary_csv": self.write_summary_csv(d / f"{prefix}summary.csv"),
+            "summary_md": self.write_markdown(d / f"{prefix}summary.md"),
+        }
+
+
+def read_curves_csv(
+    path: str | os.PathLike, pairs: Iterable[str] | None = None
+) -> dict[str, dict[str, tuple[NDArray, NDArray]]]:
+    """Mean curves per method from a ``curves.csv`` written by
+    :meth:`EvaluationResults.write_curves_csv` (optionally over a subset of pair names).
+
+    Returns
+    -------
+    {method: {curve: (x (r,) float64, mean y (r,) float64)}}
+    """
+    keep = None if pairs is None else set(pairs)
+    acc: dict[tuple[str, str], dict[str, list[tuple[float, float]]]] = {}
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if keep is not None and row["pair"] not in keep:
+                continue
+            acc.setdefault((row["method"], row["curve"]), {}).setdefault(row["pair"], []).append(
+                (float(row["x"]), float(row["y"]))
+            )
+    out: dict[str, dict[str, tuple[NDArray, NDArray]]] = {}
+    for (method, curve), per_pair in acc.items():
+        arrs = [np.asarray(v, dtype=np.float64) for v in per_pair.values()]
+        x = arrs[0][:, 0]
+        out.setdefault(method, {})[curve] = (x, np.mean([a[:, 1] for a in arrs], axis=0))
+    return out
