@@ -10,6 +10,11 @@ Pipeline (defaults first; every "open choice" of protocols §2.1 is a keyword):
    :func:`~torch_awft.curvature.principal_curvature` (smoothing 10), ``ε = 1e-3·mean|H|``
    (``log_eps``). ``negative="abs"`` takes ``|H|`` (default, so concave points are as salient as
    convex ones); ``negative="clip"`` uses ``max(H, 0)`` (concave and flat points get ``log ε``).
+   Caveat (our finding, not in the protocol): the TWP of a locally constant f is ∝ f², and
+   ``log(|H| + ε) < 0`` on real meshes (H is relative to the mean edge length), so the maps
+   peak where f is most negative, i.e. on the *flattest* regions. ``offset="eps"`` uses
+   ``log(1 + |H|/ε) = log(|H| + ε) − log ε ≥ 0`` instead, which makes the maps peak at the
+   most curved points (tips); the protocol's formula stays the default.
 2. One total-weighted-power map per ``(α, θ, τ)``: α = 300, θ = lπ/12 (l = 0..11),
    τ ∈ {0.0002, 0.0007, 0.001, 0.0015, 0.0055}, K = 200 → 60 maps, each of unit L2 norm.
    ``include_isotropic_map=True`` adds the isotropic operator (5 more maps; default off). The
@@ -133,6 +138,7 @@ def saliency_function(
     smoothing: int = 10,
     log_eps: float = 1e-3,
     negative: Literal["abs", "clip"] = "abs",
+    offset: Literal["none", "eps"] = "none",
     curvature_mode: Literal["robust", "reference"] = "robust",
 ) -> NDArray[np.float64]:
     """The input function ``f = log(|H| + ε)`` of protocols §2.1, ``(N,) float64``.
@@ -146,6 +152,12 @@ def saliency_function(
         ``ε = log_eps · mean|H|`` (0 is allowed only if no H vanishes).
     negative : {"abs", "clip"}
         How ``H ≤ 0`` is handled: ``|H|`` (default) or ``max(H, 0)``.
+    offset : {"none", "eps"}
+        ``"none"`` (default, protocols §2.1 as written): ``log(|H| + ε)``, which is negative
+        wherever ``|H| + ε < 1`` — on every PSB mesh, since the curvature is relative to the
+        mean edge length. ``"eps"``: subtract ``log ε``, i.e. ``log(1 + |H|/ε) ≥ 0``. The TWP of
+        a locally constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f)
+        get the highest power, with ``"eps"`` the most curved ones (see the module docstring).
     curvature_mode : {"robust", "reference"}
         Passed to :func:`~torch_awft.curvature.principal_curvature` (on the oriented faces).
     """
@@ -160,7 +172,11 @@ def saliency_function(
     eps = log_eps * float(np.mean(np.abs(h)))
     if eps <= 0 and np.any(x <= 0):
         raise ValueError("log of a zero curvature: use log_eps > 0")
-    return np.log(x + eps)
+    if offset == "none":
+        return np.log(x + eps)
+    if offset == "eps":
+        return np.log1p(x / eps)
+    raise ValueError(f"offset must be 'none' or 'eps', got {offset!r}")
 
 
 class MapSpec(NamedTuple):

@@ -46,6 +46,7 @@ __all__ = [
     "make_pair",
     "read_vts",
     "resolve_root",
+    "rows_to_vertex_map",
 ]
 
 #: Environment variable naming the folder that holds ``MPI-FAUST/``, ``FAUST_r/``, ...
@@ -159,6 +160,31 @@ def read_vts(path: str | os.PathLike, n_vertices: int | None = None) -> NDArray[
             f"{path}: .vts id {ids.max() + 1} exceeds the mesh's {n_vertices} vertices"
         )
     return ids
+
+
+def rows_to_vertex_map(
+    vts: NDArray[np.int64], values: NDArray[np.int64], n_vertices: int
+) -> NDArray[np.int64]:
+    """Per-vertex map from correspondence rows: ``out[vts[r]] = values[r]``.
+
+    When several rows hit one vertex the first row wins; vertices no row hits get ``-1``.
+
+    Parameters
+    ----------
+    vts : (R,) int64
+        Vertex of each row.
+    values : (R,) int64
+        Value of each row.
+    n_vertices : int
+
+    Returns
+    -------
+    (N,) int64
+    """
+    hit, first_row = np.unique(vts, return_index=True)
+    out = np.full(n_vertices, -1, dtype=np.int64)
+    out[hit] = values[first_row]
+    return out
 
 
 @dataclass(eq=False)

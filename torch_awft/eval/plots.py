@@ -68,7 +68,7 @@ def plot_cmc(ax: Any, curves: Any, name: str = "cmc", max_rank: int | None = Non
     ax.set_title("CMC" + (" (symmetric)" if name.endswith("_sym") else ""))
     if max_rank is not None:
         ax.set_xlim(1, max_rank)
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 101.5)
     ax.grid(True, alpha=0.3)
     return ax
 
@@ -84,7 +84,7 @@ def plot_roc(ax: Any, curves: Any, name: str = "roc", fpr_min: float = 1e-4) -> 
         ax.plot(x[keep], y[keep], label=method, linewidth=1.6)
     ax.set_xscale("log")
     ax.set_xlim(fpr_min, 1.0)
-    ax.set_ylim(0, 1)
+    ax.set_ylim(0, 1.015)
     ax.set_xlabel("false positive rate")
     ax.set_ylabel("true positive rate")
     ax.set_title("ROC" + (" (symmetric)" if name.endswith("_sym") else ""))
@@ -97,7 +97,7 @@ def plot_cqc(ax: Any, curves: Any, name: str = "cqc", r_max: float = 0.25) -> An
     c = _as_curves(curves)
     _lines(ax, c, name, 100.0)
     ax.set_xlim(0, r_max)
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 101.5)
     ax.set_xlabel("geodesic error")
     ax.set_ylabel("% correspondences")
     ax.set_title("CQC" + (" (symmetric)" if "_sym" in name else ""))

@@ -463,7 +463,7 @@ class EvaluationResults:
         return out
 
     def settings(self) -> dict[str, list[Any]]:
-        """Distinct values of each protocol setting over all records."""
+        """Distinct non-None values of each protocol setting over all records."""
         keys = dict.fromkeys(k for r in self.records for k in r.settings)
         out: dict[str, list[Any]] = {}
         for k in keys:
@@ -472,7 +472,7 @@ class EvaluationResults:
                 v = r.settings.get(k)
                 if k == "normaliser" or k == "n_queries":
                     continue
-                if v not in vals:
+                if v is not None and v not in vals:
                     vals.append(v)
             if vals:
                 out[k] = vals
