@@ -61,11 +61,14 @@ def large_operators():
     mesh = trimesh.load(FAUST_PLY, process=False).subdivide()
     v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
     W = cotangent_stiffness(v, f)
+    # synthetic anisotropy, NSD by construction: damp W, add a graph Laplacian whose (≥ 0)
+    # weights favour edges along z
     off = sp.triu(W, 1).tocoo()
-    scale = np.random.default_rng(0).uniform(0.3, 1.7, off.nnz)
-    up = sp.csr_matrix((off.data * scale, (off.row, off.col)), shape=W.shape)
-    off = up + up.T
-    W2 = (off - sp.diags(np.asarray(off.sum(axis=1)).ravel())).tocsr()
+    e = v[off.col] - v[off.row]
+    weight = 4.0 * np.maximum(off.data, 0.0) * e[:, 2] ** 2 / np.einsum("ij,ij->i", e, e)
+    up = sp.csr_matrix((weight, (off.row, off.col)), shape=W.shape)
+    lz = up + up.T
+    W2 = (0.3 * W + lz - sp.diags(np.asarray(lz.sum(axis=1)).ravel())).tocsr()
     return [W, W2], lumped_mass(v, f)
 
 
@@ -133,16 +136,18 @@ def main():
         "fast x9 blas2": serial("fast", blas=2),
         "fast x9 jobs=2": parallel("fast"),
     }
-    records = []
     ops, mass = faust_operators()
-    records += run_case("faust N=6890", ops, mass, args.k, args.repeats, variants)
+    records = run_case("faust N=6890", ops, mass, args.k, args.repeats, variants)
+    for r in records:
+        print(json.dumps(r), flush=True)
     if not args.skip_large:
         ops, mass = large_operators()
         big = {n.replace("x9", "x2"): f for n, f in variants.items() if "eigsh x9 jobs" not in n}
-        records += run_case(f"faust-subdiv N={mass.size}", ops, mass, args.k,
-                            max(1, args.repeats - 1), big)
-    for r in records:
-        print(json.dumps(r))
+        more = run_case(f"faust-subdiv N={mass.size}", ops, mass, args.k,
+                        max(1, args.repeats - 1), big)
+        for r in more:
+            print(json.dumps(r), flush=True)
+        records += more
     print(f"\n{'case':<22}{'variant':<18}{'wall s':>8}{'ratio':>7}{'eval err':>10}{'sinΘ':>10}")
     for r in records:
         print(f"{r['case']:<22}{r['variant']:<18}{r['wall_s']:>8.2f}{r['ratio']:>7.2f}"

@@ -105,8 +105,13 @@ def run_model(mid: int, cat: str, args, params: dict) -> dict:
     path = args.data / "PSB" / "meshes" / f"{mid}.ply"
     mesh = load_mesh(path)
     bases = precompute(
-        mesh, alphas=(PAPER_ALPHA,), thetas=PAPER_THETAS, k=args.k, include_isotropic=True,
-        cache=args.cache, jobs=args.jobs,
+        mesh,
+        alphas=(PAPER_ALPHA,),
+        thetas=PAPER_THETAS,
+        k=args.k,
+        include_isotropic=True,
+        cache=args.cache,
+        jobs=args.jobs,
     )
     t_bases = time.perf_counter() - t0
     geo = MeshGeodesics(mesh.vertices, mesh.faces_oriented, args.geodesic)
@@ -114,9 +119,15 @@ def run_model(mid: int, cat: str, args, params: dict) -> dict:
     gt = load_proxy_ground_truth(args.data, mid, mesh.n_vertices)
     gd = geo.distances(gt.points)
     rec = {
-        "model": mid, "category": cat, "n_vertices": mesh.n_vertices, "diameter": diam,
-        "n_gt": int(gt.points.size), "params": params, "seconds_bases": t_bases,
-        "close_pairs_2sigma": close_pairs(gt.points, geo, 2 * 0.03 * diam), "methods": {},
+        "model": mid,
+        "category": cat,
+        "n_vertices": mesh.n_vertices,
+        "diameter": diam,
+        "n_gt": int(gt.points.size),
+        "params": params,
+        "seconds_bases": t_bases,
+        "close_pairs_2sigma": close_pairs(gt.points, geo, 2 * 0.03 * diam),
+        "methods": {},
     }
     pipes: dict[tuple[str, str], SaliencyPipeline] = {}
     for name in args.methods:
@@ -127,7 +138,10 @@ def run_model(mid: int, cat: str, args, params: dict) -> dict:
             key = (meth, offset)
             if key not in pipes:
                 pipes[key] = SaliencyPipeline(
-                    mesh, bases, method=meth, geodesics=geo,
+                    mesh,
+                    bases,
+                    method=meth,
+                    geodesics=geo,
                     function_kw={"offset": offset},
                 )
             res = pipes[key].detect(setting, keep_maps=False)
@@ -135,15 +149,23 @@ def run_model(mid: int, cat: str, args, params: dict) -> dict:
             res = detect_baseline(mesh, bases, kind[1], setting="awft", geodesics=geo)
         c = error_curves(gt.points, res.points, gt_distances=gd, diameter=diam)
         rec["methods"][name] = {
-            "points": res.points.tolist(), "fne": c.fne.tolist(), "fpe": c.fpe.tolist(),
-            "wme": c.wme.tolist(), "auc": c.auc(), "seconds": time.perf_counter() - t,
+            "points": res.points.tolist(),
+            "fne": c.fne.tolist(),
+            "fpe": c.fpe.tolist(),
+            "wme": c.wme.tolist(),
+            "auc": c.auc(),
+            "seconds": time.perf_counter() - t,
         }
         if args.render_ids and mid in args.render_ids and name in RENDER_METHODS:
             render_saliency(
-                mesh.vertices, mesh.faces, res.saliency, res.points,
-                args.out / "renders" / f"{mid}_{name}.png", gt_points=gt.points,
+                mesh.vertices,
+                mesh.faces,
+                res.saliency,
+                res.points,
+                args.out / "renders" / f"{mid}_{name}.png",
+                gt_points=gt.points,
                 title=f"PSB {mid} ({cat}) {name}: {res.points.size} points (red), "
-                      f"{gt.points.size} BIM landmarks (white x)",
+                f"{gt.points.size} BIM landmarks (white x)",
             )
     rec["seconds"] = time.perf_counter() - t0
     return rec
@@ -176,20 +198,51 @@ def write_outputs(records: list[dict], args, params: dict, wall: float) -> str:
         w.writerow(["method", "category", "r", "FNE", "FPE", "WME"])
         for (m, c), a in agg.items():
             for i, ri in enumerate(r):
-                w.writerow([m, c, f"{ri:.3f}", f"{a['FNE'][i]:.6f}", f"{a['FPE'][i]:.6f}",
-                            f"{a['WME'][i]:.6f}"])
+                w.writerow(
+                    [
+                        m,
+                        c,
+                        f"{ri:.3f}",
+                        f"{a['FNE'][i]:.6f}",
+                        f"{a['FPE'][i]:.6f}",
+                        f"{a['WME'][i]:.6f}",
+                    ]
+                )
     with open(args.out / "per_model.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["model", "category", "n_vertices", "method", "n_gt", "n_detected",
-                    "auc_FNE", "auc_FPE", "auc_WME", "seconds"])
+        w.writerow(
+            [
+                "model",
+                "category",
+                "n_vertices",
+                "method",
+                "n_gt",
+                "n_detected",
+                "auc_FNE",
+                "auc_FPE",
+                "auc_WME",
+                "seconds",
+            ]
+        )
         for rec in records:
             for m in methods:
                 x = rec["methods"].get(m)
                 if x is None:
                     continue
-                w.writerow([rec["model"], rec["category"], rec["n_vertices"], m, rec["n_gt"],
-                            len(x["points"]), f"{x['auc']['FNE']:.4f}", f"{x['auc']['FPE']:.4f}",
-                            f"{x['auc']['WME']:.4f}", f"{x['seconds']:.2f}"])
+                w.writerow(
+                    [
+                        rec["model"],
+                        rec["category"],
+                        rec["n_vertices"],
+                        m,
+                        rec["n_gt"],
+                        len(x["points"]),
+                        f"{x['auc']['FNE']:.4f}",
+                        f"{x['auc']['FPE']:.4f}",
+                        f"{x['auc']['WME']:.4f}",
+                        f"{x['seconds']:.2f}",
+                    ]
+                )
     n_models = len(records)
     per_cat = ", ".join(f"{c} {agg[(methods[0], c)]['n']}" for c in cats[1:]) if methods else ""
     lines = [
@@ -218,13 +271,16 @@ def write_outputs(records: list[dict], args, params: dict, wall: float) -> str:
             f"| {m} | {auc(a['FNE'], r):.3f} | {auc(a['FPE'], r):.3f} | {auc(a['WME'], r):.3f} "
             f"| {a['points']:.1f} | {secs:.2f} |"
         )
-    lines += ["", "Per category, AUC FNE / FPE:", "",
-              "| method | " + " | ".join(cats[1:]) + " |",
-              "|---|" + "---|" * (len(cats) - 1)]
+    lines += [
+        "",
+        "Per category, AUC FNE / FPE:",
+        "",
+        "| method | " + " | ".join(cats[1:]) + " |",
+        "|---|" + "---|" * (len(cats) - 1),
+    ]
     for m in methods:
         cells = [
-            f"{auc(agg[(m, c)]['FNE'], r):.2f} / {auc(agg[(m, c)]['FPE'], r):.2f}"
-            for c in cats[1:]
+            f"{auc(agg[(m, c)]['FNE'], r):.2f} / {auc(agg[(m, c)]['FPE'], r):.2f}" for c in cats[1:]
         ]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     close = sum(rec["close_pairs_2sigma"] for rec in records)
@@ -279,11 +335,15 @@ def measure(args) -> int:
     wall = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out = {
-        "mesh": mesh.source, "n_vertices": mesh.n_vertices, "k": args.k,
-        "n_maps": len(res.map_specs), "points": int(res.points.size),
+        "mesh": mesh.source,
+        "n_vertices": mesh.n_vertices,
+        "k": args.k,
+        "n_maps": len(res.map_specs),
+        "points": int(res.points.size),
         "seconds_total": round(wall, 2),
         **{f"seconds_{k}": round(v, 2) for k, v in res.timings.items()},
-        "peak_rss_mb": round(rss, 1), "rss_before_mb": round(rss0, 1),
+        "peak_rss_mb": round(rss, 1),
+        "rss_before_mb": round(rss0, 1),
         "threads": os.environ.get("OMP_NUM_THREADS", "unset"),
     }
     print(json.dumps(out))
@@ -317,24 +377,37 @@ def main(argv=None) -> int:
     items = model_list(args.data, args.categories, args.models, args.limit)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "models").mkdir(exist_ok=True)
-    args.render_ids = {mid for mid, _ in items[: args.render]}
+    # render the first models of each category in turn (one per category first)
+    seen: dict[str, int] = {}
+    depth = []
+    for mid, cat in items:
+        depth.append((seen.get(cat, 0), mid))
+        seen[cat] = seen.get(cat, 0) + 1
+    args.render_ids = {mid for _, mid in sorted(depth)[: args.render]}
     params = {"schema": SCHEMA, "k": args.k, "geodesic": args.geodesic}
     records = []
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    bar = tqdm(items, desc="saliency PSB", unit="model", disable=args.no_progress,
-               file=sys.stderr)
+    bar = tqdm(items, desc="saliency PSB", unit="model", disable=args.no_progress, file=sys.stderr)
     for mid, cat in bar:
         bar.set_postfix_str(f"{cat} {mid}")
         f = args.out / "models" / f"{mid}.json"
         rec = None
         if f.is_file() and not args.no_resume:
             old = json.loads(f.read_text())
-            if old.get("params") == params and all(m in old["methods"] for m in args.methods) \
-                    and not (mid in args.render_ids
-                             and not all((args.out / "renders" / f"{mid}_{m}.png").is_file()
-                                         for m in RENDER_METHODS if m in args.methods)):
+            if (
+                old.get("params") == params
+                and all(m in old["methods"] for m in args.methods)
+                and not (
+                    mid in args.render_ids
+                    and not all(
+                        (args.out / "renders" / f"{mid}_{m}.png").is_file()
+                        for m in RENDER_METHODS
+                        if m in args.methods
+                    )
+                )
+            ):
                 rec = old
         if rec is None:
             rec = run_model(mid, cat, args, params)

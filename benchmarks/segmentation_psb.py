@@ -118,9 +118,10 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 INFO_COLUMNS = ("category", "model", "feature", "k", "k_values", "n_segments_pred", "n_atoms",
-                "n_iter", "converged", "n_components", "n_features", "t_descriptor",
-                "t_segment", "t_eval", "error")
-COLUMNS = INFO_COLUMNS + tuple(METRIC_KEYS) + ("n_humans", "n_segments_human")
+                "n_iter", "converged", "unvisited_fraction", "n_components", "n_features",
+                "t_descriptor", "t_segment", "t_eval", "error")
+COLUMNS = INFO_COLUMNS + tuple(METRIC_KEYS) + ("n_humans", "n_segments_human",
+                                               "n_segments_split")
 
 
 # --------------------------------------------------------------------------------------------
@@ -261,9 +262,10 @@ def run_model(category: str, model: int, settings: dict[str, Any]) -> list[dict[
             if len(k_values) == 1:
                 r = res[k_values[0]]
                 ev = evaluate_segmentation(mesh.vertices, mesh.faces, r.face_labels, humans,
-                                           pred_vertex_labels=r.labels)
+                                           pred_vertex_labels=r.labels,
+                                           split_components=settings["psb_split"])
             else:  # BySegmentation: each human is scored against the run with its own count
-                ev = _by_segmentation(mesh, humans, counts, res)
+                ev = _by_segmentation(mesh, humans, counts, res, settings["psb_split"])
             first = res[k_values[0]]
             row.update(ev)
             row.update(
@@ -271,6 +273,8 @@ def run_model(category: str, model: int, settings: dict[str, Any]) -> list[dict[
                 n_atoms=int(np.mean([r.n_atoms for r in res.values()])),
                 n_iter=int(np.mean([r.n_iter for r in res.values()])),
                 converged=all(r.converged for r in res.values()),
+                unvisited_fraction=float(np.mean([r.params["unvisited_vertex_fraction"]
+                                                  for r in res.values()])),
                 n_components=first.n_components, n_features=x.shape[1],
                 t_descriptor=t_desc, t_segment=t_seg, t_eval=time.perf_counter() - t0,
             )
@@ -292,12 +296,13 @@ def _ks(k_values: Sequence[int]) -> str:
     return " ".join(str(k) for k in k_values)
 
 
-def _by_segmentation(mesh, humans, counts, res) -> dict[str, float]:
+def _by_segmentation(mesh, humans, counts, res, split) -> dict[str, float]:
     parts, weights = [], []
     for k, r in res.items():
         hs = [h for h, c in zip(humans, counts, strict=True) if c == k]
         parts.append(evaluate_segmentation(mesh.vertices, mesh.faces, r.face_labels, hs,
-                                           pred_vertex_labels=r.labels))
+                                           pred_vertex_labels=r.labels,
+                                           split_components=split))
         weights.append(len(hs))
     out = {}
     for key in parts[0]:
@@ -356,7 +361,8 @@ def write_tables(rows: list[dict[str, Any]], path: Path, settings: dict[str, Any
     cats += sorted({r["category"] for r in ok} - set(cats))
     agg = {f: aggregate([r for r in ok if r["feature"] == f],
                         (*METRIC_KEYS, "n_segments_pred", "n_segments_human", "n_atoms",
-                         "n_iter", "t_descriptor", "t_segment", "t_eval"))
+                         "n_iter", "unvisited_fraction", "t_descriptor", "t_segment",
+                         "t_eval"))
            for f in feats}
     lines = ["# Consensus segmentation on the PSB (AWFT Table 1 categories)", ""]
     n_models = len({r["model"] for r in ok})
@@ -410,7 +416,7 @@ def write_tables(rows: list[dict[str, Any]], path: Path, settings: dict[str, Any
 
     lines += ["## Diagnostics (means over models)", "",
               "| feature | K asked | segments produced | human segments | atoms | solver "
-              "iterations | converged | descriptor s | segmentation s |",
+              "iterations | converged | unvisited vertices | descriptor s | segmentation s |",
               "|---" * 10 + "|"]
     for f in feats:
         a = agg[f].get("mean", {})
@@ -421,7 +427,8 @@ def write_tables(rows: list[dict[str, Any]], path: Path, settings: dict[str, Any
             f"| {LABELS.get(f, f)} | {_fmt(np.mean(ks) if ks else None, 1)} | "
             f"{_fmt(a.get('n_segments_pred'), 1)} | {_fmt(a.get('n_segments_human'), 1)} | "
             f"{_fmt(a.get('n_atoms'), 0)} | {_fmt(a.get('n_iter'), 0)} | "
-            f"{(f'{np.mean(conv):.0%}' if conv else '–')} | {_fmt(a.get('t_descriptor'), 1)} | "
+            f"{(f'{np.mean(conv):.0%}' if conv else '–')} | "
+            f"{_fmt(a.get('unvisited_fraction'), 3)} | {_fmt(a.get('t_descriptor'), 1)} | "
             f"{_fmt(a.get('t_segment'), 1)} |"
         )
     lines.append("")
@@ -470,6 +477,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--confidence", default="max", choices=CONFIDENCES)
     p.add_argument("--connectivity", default="keep", choices=("keep", "split"))
     p.add_argument("--max-atoms", type=int, default=16_000)
+    p.add_argument("--psb-split", action="store_true",
+                   help="score the PSB metrics on connected patches of the prediction (as the "
+                        "PSB's segPreprocess); Fidelity/Goodness unchanged")
     p.add_argument("--scaling", default="l2", choices=SCALINGS)
     p.add_argument("--gps-dim", type=int, default=20)
     p.add_argument("--wft-preset", default="segmentation-wft",
@@ -503,8 +513,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "subspace": args.subspace, "kmeans_iter": args.kmeans_iter, "max_iter": args.max_iter,
         "mode": args.mode, "atom_weights": args.atom_weights, "confidence": args.confidence,
         "connectivity": args.connectivity, "max_atoms": args.max_atoms,
-        "scaling": args.scaling, "gps_dim": args.gps_dim, "wft_preset": args.wft_preset,
-        "frames": args.frames, "seed": args.seed,
+        "scaling": args.scaling, "psb_split": args.psb_split, "gps_dim": args.gps_dim,
+        "wft_preset": args.wft_preset, "frames": args.frames, "seed": args.seed,
     }
     if args.tables_only:
         print(write_tables(read_rows(csv_path), out / "table.md", settings))

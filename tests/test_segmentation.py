@@ -1,4 +1,4 @@
-"""Consensus segmentation (torch_awft.apps.segmentation) and its metrics (torch_awft.eval.segmentation).
+"""Consensus segmentation (torch_awft.apps.segmentation) and its metrics (eval.segmentation).
 
 Synthetic inputs only: no descriptors, no research data. Known answers are computed by hand in
 the comments next to them.
@@ -40,6 +40,7 @@ from torch_awft.eval.segmentation import (
     human_baseline,
     rand_index_error,
     read_seg,
+    split_face_components,
     target_n_segments,
 )
 
@@ -235,6 +236,24 @@ def test_solver_converges_to_kkt_on_easy_problem():
     assert res.soft.shape == (10, 2)
 
 
+def test_seeding_is_reproducible_and_options_run():
+    rng = np.random.default_rng(7)
+    truth = np.repeat(np.arange(2), 30)
+    x = prepare_features(rng.normal(size=(2, 4))[truth] * 3 + rng.normal(size=(60, 4)))
+    ss = np.random.SeedSequence(11)
+    a = consensus_segmentation(x, 2, seed=ss, max_iter=3000)
+    b = consensus_segmentation(x, 2, seed=ss, max_iter=3000)  # same object: not mutated
+    c = consensus_segmentation(x, 2, seed=11, max_iter=3000)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    np.testing.assert_array_equal(a.soft_atoms, c.soft_atoms)
+    ent = consensus_segmentation(x, 2, seed=11, max_iter=3000, confidence="entropy",
+                                 atom_weights="area", mass=np.full(60, 0.5))
+    assert ent.confidence.min() >= 0 and ent.confidence.max() <= 1
+    assert ent.atom_weights.sum() == pytest.approx(60)  # area weights rescaled to sum to N
+    assert rand_index(ent.labels, truth) > 0.95
+    assert 0 <= a.params["unvisited_vertex_fraction"] <= 1
+
+
 def test_options_are_validated():
     x = np.zeros((10, 1))
     with pytest.raises(ValueError, match="atom_weights"):
@@ -286,6 +305,19 @@ def test_label_components_and_split():
     assert res.n_segments == 3 and res.n_components == 3
     keep = consensus_segmentation(feats, 2, faces=f, ensemble=fixed_ensemble(ens))
     assert keep.n_segments == 2 and keep.n_components == 3
+
+
+def test_split_face_components():
+    v, f, cen = grid(7)
+    lab = np.where((cen[:, 0] < 0.3) | (cen[:, 0] > 0.7), 4, 9)  # label 4: two strips
+    split = split_face_components(lab, f)
+    assert np.unique(split).size == 3
+    np.testing.assert_array_equal(split[cen[:, 0] < 0.3], 0)  # label 4, first patch
+    np.testing.assert_array_equal(split[cen[:, 0] > 0.7], 1)
+    np.testing.assert_array_equal(split[lab == 9], 2)
+    ev = evaluate_segmentation(v, f, lab, [split], split_components=True)
+    assert ev["ri"] == 0.0 and ev["n_segments_split"] == 3 and ev["fidelity_face"] == 1.0
+    assert evaluate_segmentation(v, f, lab, [split])["ri"] > 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -453,3 +485,75 @@ def test_layer_boundary_no_torch():
         "import torch_awft.apps.segmentation, torch_awft.eval.segmentation\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_run_segment_command(tmp_path, monkeypatch, capsys):
+    import argparse
+    import json
+
+    import trimesh
+
+    from torch_awft.apps.segmentation import add_segment_arguments, run_segment
+
+    v, f = capsule()
+    mesh_path = tmp_path / "caps.off"
+    trimesh.Trimesh(v, f, process=False).export(mesh_path)
+    seg_path = tmp_path / "caps_0.seg"
+    np.savetxt(seg_path, (v[f].mean(axis=1)[:, 2] > 0).astype(int), fmt="%d")
+
+    def compute_descriptor(mesh, preset, *, frames="aligned", cache=None):
+        return np.tanh(mesh.vertices[:, 2:] / 0.15), ["z"]
+
+    fake = types.ModuleType("torch_awft.descriptors")
+    fake.compute_descriptor = compute_descriptor
+    monkeypatch.setitem(sys.modules, "torch_awft.descriptors", fake)
+    p = argparse.ArgumentParser()
+    add_segment_arguments(p)
+    args = p.parse_args([str(mesh_path), "--out", str(tmp_path / "o"), "--png", "--runs", "10",
+                         "--max-iter", "2000", "--eval", str(seg_path)])
+    assert run_segment(args) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    metrics = json.loads(lines[-1])
+    assert metrics["k"] == 2 and metrics["ri"] < 0.05
+    assert (tmp_path / "o" / "caps.seg").is_file() and (tmp_path / "o" / "caps.png").is_file()
+    assert read_seg(tmp_path / "o" / "caps.seg", len(f)).max() == 1
+    bad = p.parse_args([str(tmp_path / "missing.off"), "-k", "2", "--out", str(tmp_path)])
+    assert run_segment(bad) == 1
+
+
+@pytest.mark.data
+def test_psb_human_segmentations_are_consistent(data_root):
+    """On a real PSB model (plier 201): the human baseline scores like human agreement."""
+    from torch_awft.mesh import load_mesh
+
+    psb = data_root / "PSB"
+    if not (psb / "meshes" / "201.ply").is_file():
+        pytest.skip(f"{psb} has no model 201")
+    mesh = load_mesh(psb / "meshes" / "201.ply")
+    humans = [read_seg(p, mesh.n_faces) for p in sorted((psb / "seg" / "201").glob("*.seg"))]
+    assert len(humans) >= 2
+    assert target_n_segments(humans) == 5
+    hb = human_baseline(mesh.vertices, mesh.faces, humans[:4])
+    assert 0 < hb["ri"] < 0.2 and 0 < hb["hd"] < 0.25 and 0 < hb["cd"] < 0.5
+    assert hb["fidelity"] > 0.8 and hb["goodness"] > 0.8
+
+
+def test_benchmark_tables(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "segmentation_psb.py"
+    spec = importlib.util.spec_from_file_location("segmentation_psb", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rows = []
+    for cat, model in (("ant", 81), ("ant", 82), ("hand", 181)):
+        for feat, fid in (("gps", 0.5), ("awft", 0.7)):
+            r = mod._blank(cat, model, feat)
+            r.update({k: 0.1 for k in mod.METRIC_KEYS}, fidelity=fid, goodness=0.9, k=5,
+                     converged=True, n_atoms=100)
+            rows.append(r)
+    text = mod.write_tables(rows, tmp_path / "table.md", {"seed": 0})
+    assert "| ant | 0.50 / 0.90 | 0.70 / 0.90 |" in text
+    assert "| **mean** | 0.50 / 0.90 | 0.70 / 0.90 |" in text
+    assert (tmp_path / "table.md").read_text() == text

@@ -109,6 +109,45 @@ def cmd_describe(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from torch_awft.correspondence import make_dataset, run_evaluation
+
+    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
+    pairs = ds.pairs(args.protocol)
+    if args.limit_pairs:
+        pairs = pairs[: args.limit_pairs]
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    frames = [f.strip() for f in args.frames.split(",")]
+    t = time.perf_counter()
+    results = run_evaluation(ds, pairs, methods, args.out, frames=frames, cache=args.cache,
+                             geodesic_method=args.geodesic, progress=not args.quiet)
+    print(results.markdown())
+    print(f"{len(pairs)} pairs, {len(methods)} methods, {time.perf_counter() - t:.1f} s; "
+          f"report in {args.out}")
+    return 0
+
+
+def _run_script(name: str, argv: list[str]) -> int:
+    import runpy
+
+    script = CONFIGS.parent / "training" / name
+    if not script.exists():
+        print(f"error: {script} not found (training scripts live in a source checkout)",
+              file=sys.stderr)
+        return 2
+    old = sys.argv
+    sys.argv = [str(script), *argv]
+    try:
+        ns = runpy.run_path(str(script), run_name="torch_awft_script")
+        return int(ns["main"](argv) or 0)
+    finally:
+        sys.argv = old
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    return _run_script("train.py", args.rest)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     import numpy as np
     import trimesh
@@ -151,6 +190,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_describe)
+
+    p = sub.add_parser("evaluate", help="correspondence metrics (CMC/ROC/CQC) of methods")
+    p.add_argument("--dataset", default="synthetic",
+                   help="faust, faust_r, synthetic (default) or a folder of meshes")
+    p.add_argument("--split", default="test")
+    p.add_argument("--protocol", default="all_ordered",
+                   help="pair protocol (faust: all_ordered, 80_to_rest; faust_r: 80-99, dataset)")
+    p.add_argument("--methods", default="hks,wks,gps,wft,bmm,awft",
+                   help="comma list of hks,wks,gps,wft,bmm,awft,awft100,awft+head:CKPT")
+    p.add_argument("--frames", default="aligned", help="aligned, reference or both (comma)")
+    p.add_argument("--data-root", help="data root (default $AWFT_DATA_ROOT)")
+    p.add_argument("--cache", help="precompute cache folder")
+    p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"])
+    p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
+    p.add_argument("--out", required=True, help="report folder")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("train", help="train a head (runs training/train.py; see its --help)",
+                       add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("demo", help="a small end-to-end run on a built-in shape")
     p.add_argument("--k", type=int, default=30)

@@ -61,6 +61,7 @@ class DescriptorHead(nn.Module):
         super().__init__()
         self.in_channels, self.out_channels = int(in_channels), int(out_channels)
         self.log_input, self.eps, self.normalize_output = log_input, float(eps), normalize_output
+        self.dropout = float(dropout)
         self.register_buffer("shift", torch.zeros(in_channels))
         self.register_buffer("scale", torch.ones(in_channels))
         layers: list[nn.Module] = []
@@ -96,12 +97,16 @@ class DescriptorHead(nn.Module):
         return F.normalize(z, dim=-1) if self.normalize_output else z
 
     def config(self) -> dict[str, Any]:
-        """Constructor arguments, to save beside a checkpoint."""
+        """Constructor arguments, to save beside a checkpoint.
+
+        ``DescriptorHead(**head.config())`` rebuilds the same module layout (``dropout`` is
+        included because its modules shift the indices of the ``mlp`` state-dict keys).
+        """
         hidden = [m.out_features for m in self.mlp if isinstance(m, nn.Linear)][:-1]
         return {
             "in_channels": self.in_channels, "out_channels": self.out_channels,
             "hidden": hidden, "log_input": self.log_input, "eps": self.eps,
-            "normalize_output": self.normalize_output,
+            "dropout": self.dropout, "normalize_output": self.normalize_output,
         }
 
 

@@ -64,7 +64,6 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft.bases import SpectralBases
@@ -100,7 +99,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 PAPER_ALPHA = 300.0
-PAPER_THETAS: tuple[float, ...] = tuple(l * math.pi / 12 for l in range(12))
+PAPER_THETAS: tuple[float, ...] = tuple(i * math.pi / 12 for i in range(12))
 PAPER_TAUS: tuple[float, ...] = (0.0002, 0.0007, 0.001, 0.0015, 0.0055)
 #: NMS radius (fraction of the geodesic diameter) of each setting (protocols §2.1 open choice).
 SETTINGS: dict[str, float] = {"awft": 0.03, "awft2": 0.06}
@@ -267,7 +266,11 @@ def saliency_maps(
         raise ValueError(f"bases have {bases.n_vertices} vertices, mesh has {m.n_vertices}")
     if specs is None:
         specs = map_specs(
-            bases, method=method, alphas=alphas, thetas=thetas, taus=taus,
+            bases,
+            method=method,
+            alphas=alphas,
+            thetas=thetas,
+            taus=taus,
             include_isotropic_map=include_isotropic_map,
         )
     fx = saliency_function(m, **function_kw) if f is None else np.asarray(f, np.float64)
@@ -277,13 +280,21 @@ def saliency_maps(
     ops = sorted({s.operator for s in specs})
     tau_list = sorted({s.tau for s in specs})
     dtype = torch.float64 if bases.evecs.dtype == np.float64 else torch.float32
-    evecs = torch.as_tensor(np.ascontiguousarray(bases.evecs[ops, :, :kk]), dtype=dtype)
+    if ops == list(range(ops[0], ops[-1] + 1)):  # a view, no copy of the (O, N, K) array
+        ev = bases.evecs[ops[0] : ops[-1] + 1, :, :kk]
+    else:
+        ev = bases.evecs[ops, :, :kk]
+    evecs = torch.as_tensor(np.ascontiguousarray(ev), dtype=dtype)
     evals = torch.as_tensor(bases.evals[ops, :kk], dtype=dtype)
     mass = torch.as_tensor(bases.mass, dtype=dtype)
     with torch.no_grad():
         p = total_weighted_power(
-            evecs, evals, mass, torch.as_tensor(fx, dtype=dtype)[:, None],
-            torch.as_tensor(tau_list, dtype=torch.float64), area=float(bases.area),
+            evecs,
+            evals,
+            mass,
+            torch.as_tensor(fx, dtype=dtype)[:, None],
+            torch.as_tensor(tau_list, dtype=torch.float64),
+            area=float(bases.area),
         )  # (N, T*O) channel (t*O + o)
     p = p.to(torch.float64).numpy()
     cols = [tau_list.index(s.tau) * len(ops) + ops.index(s.operator) for s in specs]
@@ -402,8 +413,7 @@ def window_local_maxima(
         c = ids[s : s + rows_per]
         keep[s : s + c.size] = best_in_window(c) >= rank[c]
     out = ids[keep]
-    log.debug("window maxima: %d candidates after the 1-ring filter, %d maxima", ids.size,
-              out.size)
+    log.debug("window maxima: %d candidates after the 1-ring filter, %d maxima", ids.size, out.size)
     return out[np.argsort(rank[out])].astype(np.int64)
 
 
@@ -560,6 +570,27 @@ def _nms_radius(setting: str, nms_radius: float | None) -> float:
     return SETTINGS[setting]
 
 
+def _check_options(**kw: Any) -> None:
+    """Validate the pipeline options up front; the message names option, allowed set, value."""
+    allowed = {
+        "method": (METHODS, None),
+        "reading": (("support", "argmax"), None),
+        "level": (None, (0.0, 1.0, "(0, 1]")),
+        "m0": (None, (0.0, math.inf, "(0, inf)")),
+        "threshold": (None, (-1e-300, 1.0, "[0, 1)")),
+        "final_threshold": (None, (-1e-300, 1.0, "[0, 1)")),
+    }
+    for name, value in kw.items():
+        choices, interval = allowed[name]
+        if choices is not None and value not in choices:
+            raise ValueError(f"saliency option {name!r} must be one of {choices}, got {value!r}")
+        if interval is not None:
+            lo, hi, text = interval
+            ok = lo < float(value) <= hi if name == "level" else lo < float(value) < hi
+            if not ok:
+                raise ValueError(f"saliency option {name!r} must be in {text}, got {value!r}")
+
+
 class SaliencyPipeline:
     """Maps and setting-independent local maxima of one mesh, then :meth:`detect` per setting.
 
@@ -612,6 +643,14 @@ class SaliencyPipeline:
         specs: Sequence[MapSpec] | None = None,
         function_kw: dict[str, Any] | None = None,
     ) -> None:
+        _check_options(
+            method=method,
+            level=level,
+            reading=reading,
+            m0=m0,
+            threshold=threshold,
+            final_threshold=final_threshold,
+        )
         self.mesh = _as_mesh(mesh)
         if bases.n_vertices != self.mesh.n_vertices:
             raise ValueError(
@@ -630,9 +669,17 @@ class SaliencyPipeline:
             self.mesh.vertices, self.mesh.faces_oriented, geodesic
         )
         self.edges = _edges(self.mesh.faces)
-        self.specs = list(specs) if specs is not None else map_specs(
-            self.bases, method=method, alphas=alphas, thetas=thetas, taus=self.taus,
-            include_isotropic_map=include_isotropic_map,
+        self.specs = (
+            list(specs)
+            if specs is not None
+            else map_specs(
+                self.bases,
+                method=method,
+                alphas=alphas,
+                thetas=thetas,
+                taus=self.taus,
+                include_isotropic_map=include_isotropic_map,
+            )
         )
         try:
             self.iso = self.bases.index(0.0, 0.0)
@@ -669,8 +716,13 @@ class SaliencyPipeline:
         lo, hi = float(values.min()), float(values.max())
         phi, gh = self._window(operator, tau)
         return window_local_maxima(
-            values, phi, gh, self.edges, level=self.level,
-            min_value=lo + rel * (hi - lo), reading=self.reading,
+            values,
+            phi,
+            gh,
+            self.edges,
+            level=self.level,
+            min_value=lo + rel * (hi - lo),
+            reading=self.reading,
         )
 
     def map_maxima(self) -> list[NDArray[np.int64]]:
@@ -694,7 +746,10 @@ class SaliencyPipeline:
             if self.map_nms:
                 mx = non_maximum_suppression(mx, p, self.geodesics, rad)
             nm, fac = normalize_map(
-                p, mx, m0=self.m0, threshold=self.threshold,
+                p,
+                mx,
+                m0=self.m0,
+                threshold=self.threshold,
                 include_global_max=self.include_global_max,
             )
             total += nm
@@ -711,23 +766,50 @@ class SaliencyPipeline:
         s, kept, factors = self.summed(r)
         t1 = time.perf_counter()
         cand, pts = final_detection(
-            s, self.bases, self.iso, min(self.taus), self.edges, self.geodesics, r,
-            level=self.level, reading=self.reading, final_threshold=self.final_threshold,
+            s,
+            self.bases,
+            self.iso,
+            min(self.taus),
+            self.edges,
+            self.geodesics,
+            r,
+            level=self.level,
+            reading=self.reading,
+            final_threshold=self.final_threshold,
         )
         timings = dict(self.timings, normalise=t1 - t, final=time.perf_counter() - t1)
         params = {
-            "method": self.method, "setting": setting, "nms_radius": r,
-            "taus": list(self.taus), "n_maps": len(self.specs), "k": self.bases.k,
-            "level": self.level, "reading": self.reading, "m0": self.m0,
-            "threshold": self.threshold, "include_global_max": self.include_global_max,
-            "map_nms": self.map_nms, "final_threshold": self.final_threshold,
-            "geodesic": self.geodesics.method, **self.function_kw,
+            "method": self.method,
+            "setting": setting,
+            "nms_radius": r,
+            "taus": list(self.taus),
+            "n_maps": len(self.specs),
+            "k": self.bases.k,
+            "level": self.level,
+            "reading": self.reading,
+            "m0": self.m0,
+            "threshold": self.threshold,
+            "include_global_max": self.include_global_max,
+            "map_nms": self.map_nms,
+            "final_threshold": self.final_threshold,
+            "geodesic": self.geodesics.method,
+            **self.function_kw,
         }
         return SaliencyResult(
-            saliency=s, points=pts, scores=s[pts], candidates=cand, diameter=self.diameter,
-            nms_radius=r, method=self.method, setting=setting,
-            maps=self.maps if keep_maps else None, map_specs=list(self.specs),
-            map_maxima=kept, map_factors=factors, params=params, timings=timings,
+            saliency=s,
+            points=pts,
+            scores=s[pts],
+            candidates=cand,
+            diameter=self.diameter,
+            nms_radius=r,
+            method=self.method,
+            setting=setting,
+            maps=self.maps if keep_maps else None,
+            map_specs=list(self.specs),
+            map_maxima=kept,
+            map_factors=factors,
+            params=params,
+            timings=timings,
         )
 
 
@@ -754,8 +836,13 @@ def final_detection(
         return e, e
     gh = window_spectrum(bases.evals[operator], bases.area, tau)
     cand = window_local_maxima(
-        saliency, bases.evecs[operator], gh, edges, level=level,
-        min_value=lo + final_threshold * (hi - lo), reading=reading,
+        saliency,
+        bases.evecs[operator],
+        gh,
+        edges,
+        level=level,
+        min_value=lo + final_threshold * (hi - lo),
+        reading=reading,
     )
     pts = non_maximum_suppression(cand, saliency, geodesics, nms_radius * geodesics.diameter())
     return cand, pts
@@ -777,11 +864,24 @@ def _bases_for(
 
     if method == "awft":
         return precompute(
-            mesh, alphas=alphas, thetas=thetas, k=k, frames=frames, include_isotropic=True,
-            cache=cache, jobs=jobs, eigen_method=eigen_method,
+            mesh,
+            alphas=alphas,
+            thetas=thetas,
+            k=k,
+            frames=frames,
+            include_isotropic=True,
+            cache=cache,
+            jobs=jobs,
+            eigen_method=eigen_method,
         )
     return precompute(
-        mesh, alphas=(), thetas=(), k=k, include_isotropic=True, cache=cache, jobs=jobs,
+        mesh,
+        alphas=(),
+        thetas=(),
+        k=k,
+        include_isotropic=True,
+        cache=cache,
+        jobs=jobs,
         eigen_method=eigen_method,
     )
 
@@ -829,8 +929,15 @@ def detect_salient_points(
     t = time.perf_counter()
     if bases is None:
         bases = _bases_for(
-            m, method, alphas=alphas, thetas=thetas, k=k, cache=cache, jobs=jobs,
-            eigen_method=eigen_method, frames=frames,
+            m,
+            method,
+            alphas=alphas,
+            thetas=thetas,
+            k=k,
+            cache=cache,
+            jobs=jobs,
+            eigen_method=eigen_method,
+            frames=frames,
         )
     t_bases = time.perf_counter() - t
     pipe = SaliencyPipeline(
@@ -894,7 +1001,8 @@ def mesh_saliency_lee(
     v = m.vertices
     h = (
         principal_curvature(v, m.faces_oriented, smoothing, "robust").mean
-        if curvature is None else np.asarray(curvature, np.float64)
+        if curvature is None
+        else np.asarray(curvature, np.float64)
     )
     eps = eps_fraction * float(np.linalg.norm(v.max(0) - v.min(0)))
     sig = np.asarray(scales, dtype=np.float64) * eps
@@ -978,22 +1086,52 @@ def detect_baseline(
     t = time.perf_counter()
     if bases is None:
         bases = _bases_for(
-            m, "wft", alphas=(), thetas=(), k=k, cache=cache, jobs=1,
-            eigen_method=eigen_method, frames="aligned",
+            m,
+            "wft",
+            alphas=(),
+            thetas=(),
+            k=k,
+            cache=cache,
+            jobs=1,
+            eigen_method=eigen_method,
+            frames="aligned",
         )
     t1 = time.perf_counter()
     s, maps = classical_saliency(m, bases, method, tau=tau, level=level, **kw)
     geo = geodesics or MeshGeodesics(m.vertices, m.faces_oriented, geodesic)
     t2 = time.perf_counter()
     cand, pts = final_detection(
-        s, bases, bases.index(0.0, 0.0), tau, _edges(m.faces), geo, r, level=level,
-        reading=reading, final_threshold=final_threshold,
+        s,
+        bases,
+        bases.index(0.0, 0.0),
+        tau,
+        _edges(m.faces),
+        geo,
+        r,
+        level=level,
+        reading=reading,
+        final_threshold=final_threshold,
     )
     return SaliencyResult(
-        saliency=s, points=pts, scores=s[pts], candidates=cand, diameter=geo.diameter(),
-        nms_radius=r, method=method, setting=setting, maps=maps,
-        params={"method": method, "setting": setting, "nms_radius": r, "tau": tau,
-                "level": level, "final_threshold": final_threshold, "geodesic": geo.method, **kw},
+        saliency=s,
+        points=pts,
+        scores=s[pts],
+        candidates=cand,
+        diameter=geo.diameter(),
+        nms_radius=r,
+        method=method,
+        setting=setting,
+        maps=maps,
+        params={
+            "method": method,
+            "setting": setting,
+            "nms_radius": r,
+            "tau": tau,
+            "level": level,
+            "final_threshold": final_threshold,
+            "geodesic": geo.method,
+            **kw,
+        },
         timings={"bases": t1 - t, "map": t2 - t1, "final": time.perf_counter() - t2},
     )
 
@@ -1035,11 +1173,10 @@ def render_saliency(
     -------
     Path of the written file. matplotlib (Agg, no display) is imported here only.
     """
+    import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    import matplotlib
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -1051,21 +1188,42 @@ def render_saliency(
     fs = s[f].mean(axis=1)
     fs = (fs - lo) / (hi - lo) if hi > lo else np.zeros_like(fs)
     colors = matplotlib.colormaps[cmap](fs)
-    c, ext = 0.5 * (v.max(0) + v.min(0)), 0.5 * float((v.max(0) - v.min(0)).max())
+    tri = v[f]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    c = 0.5 * (v.max(0) + v.min(0))
+    ext = np.maximum(0.5 * (v.max(0) - v.min(0)), 1e-12 + 1e-3 * float(np.ptp(v, axis=0).max()))
     fig = Figure(figsize=(panel_size * len(views), panel_size), dpi=dpi)
     FigureCanvasAgg(fig)
     for i, (elev, azim) in enumerate(views):
-        ax = fig.add_subplot(1, len(views), i + 1, projection="3d")
-        poly = Poly3DCollection(v[f], facecolors=colors, edgecolors="none", linewidths=0)
-        ax.add_collection3d(poly)
-        if p.size:
-            ax.scatter(*v[p].T, c="red", s=18, depthshade=False, edgecolors="k", linewidths=0.3)
+        ax = fig.add_subplot(1, len(views), i + 1, projection="3d", computed_zorder=False)
+        e, a = np.radians(elev), np.radians(azim)
+        eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        shade = 0.45 + 0.55 * np.abs(nrm @ eye)  # two-sided Lambert light from the viewer
+        fc = colors.copy()
+        fc[:, :3] *= shade[:, None]
+        ax.add_collection3d(
+            Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0, zorder=1)
+        )
         if gt_points is not None:
             g = np.atleast_1d(np.asarray(gt_points, dtype=np.int64))
-            ax.scatter(*v[g].T, c="white", marker="x", s=18, depthshade=False)
-        for setlim, ci in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c):
-            setlim(ci - ext, ci + ext)
-        ax.set_box_aspect((1, 1, 1))
+            ax.scatter(
+                *v[g].T,
+                c="white",
+                marker="X",
+                s=30,
+                depthshade=False,
+                edgecolors="k",
+                linewidths=0.5,
+                zorder=3,
+            )
+        if p.size:  # drawn on top of the surface (also the points on the far side)
+            ax.scatter(
+                *v[p].T, c="red", s=14, depthshade=False, edgecolors="k", linewidths=0.3, zorder=4
+            )
+        for setlim, ci, ei in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c, ext, strict=True):
+            setlim(ci - ei, ci + ei)
+        ax.set_box_aspect(tuple(ext), zoom=1.35)
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
     if title:
@@ -1110,22 +1268,44 @@ def cli_command(args: argparse.Namespace) -> int:
         m = load_mesh(path)
         if args.method in METHODS:
             res = detect_salient_points(
-                m, setting=args.setting, method=args.method, cache=args.cache, k=args.k,
-                jobs=args.jobs, nms_radius=args.nms_radius, geodesic=args.geodesic,
-                reading=args.reading, final_threshold=args.final_threshold,
+                m,
+                setting=args.setting,
+                method=args.method,
+                cache=args.cache,
+                k=args.k,
+                jobs=args.jobs,
+                nms_radius=args.nms_radius,
+                geodesic=args.geodesic,
+                reading=args.reading,
+                final_threshold=args.final_threshold,
             )
         else:
             res = detect_baseline(
-                m, method=args.method, setting=args.setting, nms_radius=args.nms_radius,
-                cache=args.cache, k=args.k, geodesic=args.geodesic, reading=args.reading,
+                m,
+                method=args.method,
+                setting=args.setting,
+                nms_radius=args.nms_radius,
+                cache=args.cache,
+                k=args.k,
+                geodesic=args.geodesic,
+                reading=args.reading,
                 final_threshold=args.final_threshold,
             )
         stem = Path(path).stem
         np.savetxt(out / f"{stem}_points.txt", res.points, fmt="%d")
         np.save(out / f"{stem}_saliency.npy", res.saliency)
         if args.render:
-            render_saliency(m.vertices, m.faces, res.saliency, res.points,
-                            out / f"{stem}_saliency.png", title=f"{stem} {args.method}")
-        print(f"{path}: {res.points.size} points ({args.method}, {args.setting}), "
-              f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s", file=sys.stdout)
+            render_saliency(
+                m.vertices,
+                m.faces,
+                res.saliency,
+                res.points,
+                out / f"{stem}_saliency.png",
+                title=f"{stem} {args.method}",
+            )
+        print(
+            f"{path}: {res.points.size} points ({args.method}, {args.setting}), "
+            f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s",
+            file=sys.stdout,
+        )
     return 0

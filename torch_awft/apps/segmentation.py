@@ -37,7 +37,9 @@ Entry points
     Mesh + descriptor preset → :class:`SegmentationResult` (calls
     :func:`torch_awft.descriptors.compute_descriptor`, then the two functions above).
 :func:`render_segmentation`
-    A PNG of a segmented mesh (matplotlib, Agg backend, imported lazily).
+    A PNG of a segmented mesh (matplotlib's Agg canvas, imported lazily).
+:func:`add_segment_arguments`, :func:`run_segment`
+    The ``torch-awft segment`` subcommand (arguments and body; wired in :mod:`torch_awft.cli`).
 
 Vertex → face labels
 --------------------
@@ -96,6 +98,7 @@ __all__ = [
     "KMeansEnsemble",
     "SegmentationResult",
     "SolverResult",
+    "add_segment_arguments",
     "consensus_objective",
     "consensus_segmentation",
     "ensemble_atoms",
@@ -103,6 +106,7 @@ __all__ = [
     "label_components",
     "prepare_features",
     "render_segmentation",
+    "run_segment",
     "segment_mesh",
     "solve_consensus",
     "vertex_to_face_labels",
@@ -301,7 +305,9 @@ class EnsembleGenerator(Protocol):
     """A base-clustering generator: ``(features (N, D), n_segments K, seed) -> (T, N) int``.
 
     ``seed`` is a :class:`numpy.random.SeedSequence` derived from the master seed; the generator
-    must be deterministic given it. Labels of each run may be any non-negative integers.
+    must be deterministic given it (derive per-run children from its ``entropy`` and
+    ``spawn_key`` rather than calling ``spawn``, which mutates it). Labels of each run may be any
+    integers.
     """
 
     def __call__(
@@ -362,8 +368,8 @@ class KMeansEnsemble:
         k_lo, k_hi = min(k_lo, n), min(k_hi, n)
         m = max(1, math.ceil(self.subspace * d))
         out = np.empty((self.n_runs, n), dtype=np.int32)
-        for t, child in enumerate(seed.spawn(self.n_runs)):
-            rng = np.random.default_rng(child)
+        for t in range(self.n_runs):
+            rng = np.random.default_rng(_child(seed, t))
             k = int(rng.integers(k_lo, k_hi + 1))
             cols = np.sort(rng.choice(d, size=m, replace=False)) if m < d else np.arange(d)
             xs = np.ascontiguousarray(x[:, cols])
@@ -537,6 +543,8 @@ class SolverResult:
     n_iter : iterations taken (steps for ``mode="batched"``)
     converged : whether ``γ ≤ tol`` was reached before ``max_iter``
     objective_exact : exact ``J`` of the final ``y``
+    visited : (n,) bool, atoms whose column was updated at least once (an atom never visited
+        keeps its near-uniform start, so its hard label is decided by the start's noise)
     """
 
     y: NDArray[np.float64]
@@ -545,6 +553,7 @@ class SolverResult:
     n_iter: int
     converged: bool
     objective_exact: float
+    visited: NDArray[np.bool_]
 
 
 def solve_consensus(
@@ -614,6 +623,7 @@ def solve_consensus(
     converged = False
     it = 0
     queue: list[int] = []
+    visited = np.zeros(n, dtype=bool)
 
     inv_t = 1.0 / coassoc.n_runs
 
@@ -648,8 +658,10 @@ def solve_consensus(
         g[:, i] = -wi * (y @ b)
         return dj
 
+    last_refresh = 0
     while it < max_iter:
-        if refresh_every and it and it % refresh_every == 0:
+        if refresh_every and it and it % refresh_every == 0 and it != last_refresh:
+            last_refresh = it
             g = _gradient(y, coassoc, w)
             j_cur = consensus_objective(y, coassoc, w)
             obj[it] = j_cur
@@ -682,6 +694,7 @@ def solve_consensus(
             if not gam > tol:
                 continue
         gam_hist[it] = gam
+        visited[i] = True
         j_cur += step(i, u, v, gam)
         it += 1
         obj[it] = j_cur
@@ -695,6 +708,7 @@ def solve_consensus(
         n_iter=it,
         converged=converged,
         objective_exact=consensus_objective(y, coassoc, w),
+        visited=visited,
     )
 
 
@@ -812,6 +826,15 @@ class SegmentationResult:
         return int(self.labels.max()) + 1 if self.labels.size else 0
 
 
+def _child(seed: np.random.SeedSequence, i: int) -> np.random.SeedSequence:
+    """Child ``i`` of ``seed``, as ``seed.spawn`` would make it, without mutating ``seed``.
+
+    So the same SeedSequence passed twice gives the same results.
+    """
+    return np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, i),
+                                  pool_size=seed.pool_size)
+
+
 def _as_seed_sequence(seed: Any) -> np.random.SeedSequence:
     if isinstance(seed, np.random.SeedSequence):
         return seed
@@ -855,8 +878,10 @@ def consensus_segmentation(
     ensemble : EnsembleGenerator, optional
         Base-clustering generator; default ``KMeansEnsemble()`` (T = 100).
     seed : int, SeedSequence or Generator
-        Master seed. Two children are spawned: the ensemble's and the solver initialisation's.
-        Recorded in ``params["seed"]`` (as the SeedSequence entropy).
+        Master seed. Two children are derived (spawn keys 0 and 1, without mutating a given
+        SeedSequence): the ensemble's (whose run ``t`` uses child ``t`` of it) and the solver
+        initialisation's. Recorded in ``params["seed"]`` (the SeedSequence entropy) and
+        ``params["seed_spawn_key"]``.
     atom_weights : ``"count"`` (default) or ``"area"``
     tol, max_iter, mode, batch_size, refresh_every
         Solver settings, see :func:`solve_consensus`.
@@ -901,7 +926,7 @@ def consensus_segmentation(
     gen = KMeansEnsemble() if ensemble is None else ensemble
 
     ss = _as_seed_sequence(seed)
-    ens_ss, init_ss = ss.spawn(2)
+    ens_ss, init_ss = _child(ss, 0), _child(ss, 1)
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -978,6 +1003,8 @@ def consensus_segmentation(
         "confidence": confidence,
         "connectivity": connectivity,
         "objective_exact": sol.objective_exact,
+        "n_unvisited_atoms": int((~sol.visited).sum()),
+        "unvisited_vertex_fraction": float((~sol.visited)[atom].mean()),
     }
     return SegmentationResult(
         labels=labels,
@@ -1124,3 +1151,98 @@ def render_segmentation(
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, bbox_inches="tight")
     return out
+
+
+# --------------------------------------------------------------------------------------------
+# Command line (``torch-awft segment``); the parser lives in torch_awft.cli
+# --------------------------------------------------------------------------------------------
+
+
+def add_segment_arguments(p: Any) -> None:
+    """Add the ``segment`` subcommand's arguments to an ``argparse`` parser."""
+    p.add_argument("meshes", nargs="+", help="mesh files (any format load_mesh reads)")
+    p.add_argument("-k", "--segments", type=int,
+                   help="number of segments K (default with --eval: the PSB ByModel rule)")
+    p.add_argument("--preset", default="segmentation",
+                   help="descriptor preset: segmentation (AWFT, default), hks, wks, gps, wft")
+    p.add_argument("--cache", help="precompute cache folder for the spectral bases")
+    p.add_argument("--frames", default="aligned", choices=["aligned", "reference"])
+    p.add_argument("--scaling", default="l2", choices=list(SCALINGS))
+    p.add_argument("--max-columns", type=int, help="keep the first columns only (GPS: 20)")
+    p.add_argument("--runs", type=int, default=100, help="base clusterings T (default 100)")
+    p.add_argument("--max-iter", type=int, default=100_000, help="solver iterations cap")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--atom-weights", default="count", choices=list(WEIGHTINGS))
+    p.add_argument("--mode", default="sequential", choices=list(SOLVER_MODES))
+    p.add_argument("--confidence", default="max", choices=list(CONFIDENCES))
+    p.add_argument("--connectivity", default="keep", choices=list(CONNECTIVITIES))
+    p.add_argument("--out", default=".", help="output folder (default: current folder)")
+    p.add_argument("--png", action="store_true", help="also write <stem>.png")
+    p.add_argument("--eval", nargs="+", metavar="SEG",
+                   help="human .seg files to score against (one mesh only)")
+
+
+def run_segment(args: Any) -> int:
+    """Body of ``torch-awft segment``: segment meshes, write labels, optionally score them.
+
+    Writes per mesh ``<out>/<stem>.seg`` (face labels, one per line, PSB format) and
+    ``<out>/<stem>.npz`` (``labels``, ``face_labels``, ``confidence``, ``soft``, ``objective``,
+    ``params`` as JSON); with ``--png`` a render; with ``--eval`` prints the metrics of
+    :func:`torch_awft.eval.segmentation.evaluate_segmentation` as one JSON line. Returns 0, or
+    1 when some mesh failed (each failure is printed as one line).
+    """
+    import json
+    import sys
+
+    from torch_awft.errors import TorchAWFTError
+    from torch_awft.eval.segmentation import evaluate_segmentation, read_seg, target_n_segments
+    from torch_awft.mesh import load_mesh
+
+    if args.eval and len(args.meshes) != 1:
+        print("error: --eval needs exactly one mesh", file=sys.stderr)
+        return 2
+    if args.segments is None and not args.eval:
+        print("error: give --segments K (or --eval SEG... for the PSB ByModel rule)",
+              file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    for path in args.meshes:
+        try:
+            mesh = load_mesh(path)
+            humans = [read_seg(s, mesh.n_faces) for s in (args.eval or [])]
+            k = args.segments if args.segments is not None else target_n_segments(humans)
+            res = segment_mesh(
+                mesh, k, args.preset, frames=args.frames, cache=args.cache,
+                scaling=args.scaling, max_columns=args.max_columns,
+                ensemble=KMeansEnsemble(n_runs=args.runs), seed=args.seed,
+                max_iter=args.max_iter, atom_weights=args.atom_weights, mode=args.mode,
+                confidence=args.confidence, connectivity=args.connectivity,
+            )
+        except (TorchAWFTError, ValueError, OSError) as exc:
+            failed += 1
+            print(f"error: {path}: {exc}", file=sys.stderr)
+            continue
+        stem = Path(path).stem
+        np.savetxt(out / f"{stem}.seg", res.face_labels, fmt="%d")
+        np.savez_compressed(
+            out / f"{stem}.npz", labels=res.labels, face_labels=res.face_labels,
+            confidence=res.confidence, soft=res.soft.astype(np.float32),
+            objective=res.objective, params=json.dumps(res.params, default=str),
+        )
+        if args.png:
+            render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
+                                out / f"{stem}.png", title=f"{stem}: {args.preset}, K={k}")
+        t = sum(res.timings.values())
+        if not getattr(args, "quiet", False):
+            print(f"{path}: {res.n_segments} segments (K={k}), {res.n_atoms} atoms, "
+                  f"{res.n_iter} iterations{' (converged)' if res.converged else ''}, "
+                  f"{t:.1f} s -> {out / (stem + '.seg')}")
+        if humans:
+            ev = evaluate_segmentation(mesh.vertices, mesh.faces, res.face_labels, humans,
+                                       pred_vertex_labels=res.labels)
+            print(json.dumps({"mesh": str(path), "k": k, **ev}))
+    if failed:
+        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
+    return 1 if failed else 0

@@ -318,6 +318,23 @@ def make_pair(x: ShapeSample, y: ShapeSample) -> ShapePair:
     return ShapePair(x, y, x.vts, y.vts, y.vts_sym)
 
 
+class LazyBases:
+    """Picklable ``mesh -> SpectralBases`` through :func:`~torch_awft.precompute` and a cache.
+
+    Samples keep one of these instead of a closure, so that they can cross
+    :class:`torch.utils.data.DataLoader` worker processes.
+    """
+
+    def __init__(self, config: PrecomputeConfig, cache: BasesCache | None) -> None:
+        self.config = config
+        self.cache = cache
+
+    def __call__(self, mesh: Mesh) -> SpectralBases:
+        from torch_awft.precompute import precompute
+
+        return precompute(mesh, config=self.config, cache=self.cache)
+
+
 _ID_RE = re.compile(r"(\d+)(?!.*\d)")
 
 
@@ -393,18 +410,14 @@ class ShapeDataset(Dataset):
     def _bases_fn(self) -> Callable[[Mesh], SpectralBases] | None:
         if self.precompute_config is None:
             return None
-        from torch_awft.precompute import precompute
-
-        cfg, cache = self.precompute_config, self.cache
-
-        def fn(mesh: Mesh) -> SpectralBases:
-            return precompute(mesh, config=cfg, cache=cache)
-
-        return fn
+        return LazyBases(self.precompute_config, self.cache)
 
     def pair(self, i: int | str, j: int | str) -> ShapePair:
-        """The :class:`ShapePair` of shapes ``i`` and ``j`` (indices or names), transformed."""
-        return make_pair(self.get(self._index(i)), self.get(self._index(j)))
+        """The :class:`ShapePair` of shapes ``i`` and ``j`` (indices or names).
+
+        The samples pass through ``transform``, which must then return a :class:`ShapeSample`.
+        """
+        return make_pair(self[i], self[j])
 
     def pairs(self, protocol: str = "all_ordered") -> list[tuple[int, int]]:
         """Index pairs ``(i, j)`` into this dataset.

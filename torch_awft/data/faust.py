@@ -105,7 +105,7 @@ def faust_symmetry_map(
     root: str | os.PathLike | None = None,
     cache: BasesCache | str | os.PathLike | None = None,
     *,
-    shape_ids: Sequence[int] = tuple(range(80)),
+    shape_ids: Sequence[int] | None = None,
     n_select: int = 30,
     schedule: Sequence[int] = DEFAULT_SCHEDULE,
     recompute: bool = False,
@@ -129,7 +129,8 @@ def faust_symmetry_map(
     ----------
     root : data root (``$AWFT_DATA_ROOT`` when omitted)
     cache : bases cache or folder whose folder also holds this file
-    shape_ids : registrations to choose from
+    shape_ids : registrations to choose from; default: the training shapes 0–79 that are
+        present (the test shapes 80–99 only when no training shape is)
     n_select : how many of them vote
     schedule : smoothing passes of the non-rigid refinement
     recompute : ignore an existing file
@@ -139,11 +140,18 @@ def faust_symmetry_map(
     -------
     (6890,) int64
         ``sym[i]`` is the mirror vertex of template vertex ``i``; it is an involution on
-        ``info["involution_fraction"]`` of the vertices (about 0.98).
+        ``info["involution_fraction"]`` of the vertices (0.974 on MPI-FAUST).
     """
     folder = _registrations_dir(root)
-    ids = [int(i) for i in shape_ids]
-    _check_files(folder, ids)
+    if shape_ids is None:
+        ids = [i for i in range(80) if (folder / _FILE.format(i)).is_file()]
+        if not ids:
+            ids = [i for i in range(80, 100) if (folder / _FILE.format(i)).is_file()]
+            if ids:
+                log.warning("FAUST symmetry map: no training shapes found, using test shapes")
+    else:
+        ids = [int(i) for i in shape_ids]
+    _check_files(folder, ids or list(range(80)))
     n_select = max(1, min(int(n_select), len(ids)))
     v0, f0 = _read_vertices(folder / _FILE.format(ids[0]))
     h = hashlib.sha256()

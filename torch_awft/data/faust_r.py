@@ -172,9 +172,7 @@ class FaustR(ShapeDataset):
         sym_path = self.corres_dir / f"{name}.sym.vts"
         vts_sym = read_vts(sym_path, n) if sym_path.is_file() else None
         if vts_sym is not None and vts_sym.shape != vts.shape:
-            raise ValueError(
-                f"{sym_path}: {vts_sym.shape[0]} rows, {name}.vts has {vts.shape[0]}"
-            )
+            raise ValueError(f"{sym_path}: {vts_sym.shape[0]} rows, {name}.vts has {vts.shape[0]}")
         extras: dict[str, Any] = {"id": self._ids[idx]}
         gt = np.full(n, -1, dtype=np.int64)
         if self.template_ids is not None and self.template_ids.shape == vts.shape:

@@ -1,4 +1,4 @@
-"""Interest-point evaluation of Dutagaci, Cheung, Godil (The Visual Computer 2012), protocols §2.2–§2.3.
+"""Interest-point evaluation of Dutagaci, Cheung, Godil (Vis. Comput. 2012), protocols §2.2–2.3.
 
 Layer 3 (numpy/scipy only, no torch): every function takes plain arrays, so it scores the
 points of any detector.
@@ -26,7 +26,9 @@ Open choices (protocols §2.2), defaults first:
   (:func:`load_proxy_ground_truth`);
 * geodesics: Dijkstra on the edge graph (``"dijkstra"``, the PSB code's choice); the heat method
   of potpourri3d (``"heat"``) is the recorded alternative. The diameter is estimated by
-  repeated double sweeps (a lower bound that is exact on most shapes).
+  repeated double sweeps (a lower bound that is exact on most shapes). :class:`MeshGeodesics`
+  is deliberately small (Dijkstra first, with a search ``limit`` for cheap NMS); the matching
+  evaluation's :mod:`torch_awft.eval.geodesics` has the fuller solver (heat, exact, caches).
 
 Conventions for degenerate inputs: an empty ground truth raises ``ValueError``; an empty
 detection gives ``FNE = WME = 1`` and ``FPE = zero_division`` (default 1: no credit for
@@ -56,7 +58,7 @@ __all__ = [
     "auc",
     "build_ground_truth",
     "close_pairs",
-        "error_curves",
+    "error_curves",
     "geodesic_diameter",
     "load_annotations",
     "load_proxy_ground_truth",
@@ -122,7 +124,7 @@ class MeshGeodesics:
     def distances(self, sources: ArrayLike, limit: float | None = None) -> NDArray[np.float64]:
         """Distances from each source vertex to every vertex, ``(S, N) float64``.
 
-        ``limit`` (Dijkstra only) stops the search there: farther vertices get ``inf``.
+        ``limit``: farther vertices get ``inf`` (Dijkstra stops its search there).
         Unreachable vertices (another component) are ``inf``.
         """
         src = np.atleast_1d(np.asarray(sources, dtype=np.int64))
@@ -221,7 +223,7 @@ def match_points(
         used_g = np.zeros(d.shape[0], bool)
         used_a = np.zeros(d.shape[1], bool)
         out = []
-        for g, a in zip(gi[order], ai[order]):
+        for g, a in zip(gi[order], ai[order], strict=True):
             if not used_g[g] and not used_a[a]:
                 used_g[g] = used_a[a] = True
                 out.append((g, a))
@@ -524,7 +526,7 @@ def _ids_from_table(
     index_base: int | Literal["auto"],
     source: str,
 ) -> NDArray[np.int64]:
-    """Vertex ids from a numeric table: ``(P,)`` / ``(P,1)`` ids, ``(P,3)`` xyz, ``(P,4)`` id+xyz."""
+    """Vertex ids from a table: ``(P,)``/``(P,1)`` ids, ``(P,3)`` xyz or ``(P,4)`` id + xyz."""
     t = np.atleast_2d(np.asarray(table, dtype=np.float64))
     if t.shape[0] == 1 and t.shape[1] not in (3, 4):
         t = t.T  # a row vector of ids
@@ -600,8 +602,14 @@ def read_point_file(
         arr = next((data[k] for k in names if k in data), None)
         if arr is None:
             arr = next(
-                (a for k, a in data.items() if not k.startswith("__")
-                 and isinstance(a, np.ndarray) and a.dtype.kind in "iuf" and a.size),
+                (
+                    a
+                    for k, a in data.items()
+                    if not k.startswith("__")
+                    and isinstance(a, np.ndarray)
+                    and a.dtype.kind in "iuf"
+                    and a.size
+                ),
                 None,
             )
         if arr is None:
@@ -693,6 +701,9 @@ def load_proxy_ground_truth(
     path = root / "points" / f"{model}.txt"
     pts = read_point_file(path, n_vertices=n_vertices, index_base=0)
     return GroundTruth(
-        pts, np.ones(pts.size, np.int64), 1, str(path),
+        pts,
+        np.ones(pts.size, np.int64),
+        1,
+        str(path),
         {"proxy": "BIM landmarks (Kim et al. 2011), one annotator", "merge_factor": None},
     )

@@ -35,6 +35,9 @@ Functions
     vertices of the other segmentation at once) — the same approximation the PSB code uses.
     ``nan`` when either segmentation has no cut (the PSB writes no entry; the pair drops out of
     the averages).
+:func:`split_face_components`
+    One label per edge-connected patch, as the PSB's ``segPreprocess`` applies to an
+    algorithm's output before scoring (optional in :func:`evaluate_segmentation`).
 :func:`evaluate_segmentation`
     Every metric of one model, averaged over its human segmentations.
 :func:`human_baseline`
@@ -70,7 +73,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 __all__ = [
     "METRIC_KEYS",
@@ -91,6 +94,7 @@ __all__ = [
     "human_baseline",
     "rand_index_error",
     "read_seg",
+    "split_face_components",
     "target_n_segments",
 ]
 
@@ -375,6 +379,35 @@ def cut_vertices(
     return np.unique(ef.edges[ef.inner & (lo != hi)].ravel())
 
 
+def split_face_components(face_labels: ArrayLike, faces: ArrayLike) -> NDArray[np.int64]:
+    """Give every edge-connected patch of equally labelled faces its own label.
+
+    The PSB's ``segPreprocess`` does this to an algorithm's segmentation before evaluation
+    (faces are connected through shared edges); every human segmentation of the eight AWFT
+    categories already has one patch per label. New labels ``0..m-1`` are ordered by the
+    original label, then by the first face of the patch.
+
+    Returns
+    -------
+    (F,) int64
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    lab = _labels(face_labels, "face_labels")
+    nf = f.shape[0]
+    ef = _edge_faces(f, int(f.max()) + 1)
+    st = ef.starts[ef.inner]
+    a, b = ef.faces_by_edge[st], ef.faces_by_edge[st + 1]  # first two faces of each edge
+    keep = lab[a] == lab[b]
+    adj = sp.coo_matrix((np.ones(int(keep.sum())), (a[keep], b[keep])), shape=(nf, nf))
+    n_comp, comp = connected_components(adj.tocsr(), directed=False)
+    first = np.full(n_comp, nf, dtype=np.int64)
+    np.minimum.at(first, comp, np.arange(nf))
+    order = np.lexsort((first, lab[first]))
+    rank = np.empty(n_comp, dtype=np.int64)
+    rank[order] = np.arange(n_comp)
+    return rank[comp]
+
+
 def average_radius(vertices: ArrayLike, faces: ArrayLike) -> float:
     """Area-weighted mean distance of face centroids to the area-weighted surface centroid."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -468,6 +501,7 @@ def _pair_metrics(
     pred_f: NDArray[np.int64],
     pred_v: NDArray[np.int64],
     gt_f: NDArray[np.int64],
+    pred_psb: NDArray[np.int64] | None = None,
 ) -> dict[str, float]:
     n = ctx.vertices.shape[0]
     gt_v = face_to_vertex_labels(gt_f, ctx.faces, ctx.areas, n)
@@ -478,6 +512,8 @@ def _pair_metrics(
     out["fidelity_area"], out["goodness_area"] = fidelity_goodness(
         pred_f, gt_f, ctx.areas, segment_weighting="size"
     )
+    if pred_psb is not None:  # the PSB metrics on the component-split prediction
+        pred_f = pred_psb
     out["cd"] = cut_discrepancy(ctx.vertices, ctx.faces, pred_f, gt_f, graph=ctx.graph,
                                 radius=ctx.radius)
     out["cd_paper"] = cut_discrepancy(ctx.vertices, ctx.faces, pred_f, gt_f, variant="paper",
@@ -504,6 +540,7 @@ def evaluate_segmentation(
     humans: Sequence[ArrayLike],
     *,
     pred_vertex_labels: ArrayLike | None = None,
+    split_components: bool = False,
 ) -> dict[str, float]:
     """Every metric of one model, averaged over its human segmentations (protocols §1.3–§1.4).
 
@@ -516,6 +553,11 @@ def evaluate_segmentation(
     pred_vertex_labels : (N,) int, optional
         The algorithm's own vertex labels for the vertex Fidelity/Goodness; default: derived
         from the face labels by :func:`face_to_vertex_labels`.
+    split_components : bool
+        Score the PSB metrics (CD, HD/Rm/Rf, RI, GCE/LCE) on
+        :func:`split_face_components` of the prediction, as the PSB's ``segPreprocess`` does
+        (default False: the labels as they are, protocols §1.2 step 6). Fidelity/Goodness always
+        use the labels as they are.
 
     Returns
     -------
@@ -534,15 +576,18 @@ def evaluate_segmentation(
         pred_v = _labels(pred_vertex_labels, "pred_vertex_labels")
     if not humans:
         raise ValueError("no human segmentations given")
+    pred_psb = split_face_components(pred_f, ctx.faces) if split_components else None
     rows = []
     for j, h in enumerate(humans):
         hf = _labels(h, f"humans[{j}]")
         if hf.size != nf:
             raise ValueError(f"humans[{j}] has {hf.size} labels for {nf} faces")
-        rows.append(_pair_metrics(ctx, pred_f, pred_v, hf))
+        rows.append(_pair_metrics(ctx, pred_f, pred_v, hf, pred_psb))
     out = _mean_dicts(rows)
     out["n_humans"] = float(len(humans))
     out["n_segments"] = float(np.unique(pred_f).size)
+    if pred_psb is not None:
+        out["n_segments_split"] = float(np.unique(pred_psb).size)
     out["n_segments_human"] = float(np.mean([np.unique(np.asarray(h)).size for h in humans]))
     return out
 

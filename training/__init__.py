@@ -1,0 +1,1 @@
+"""Training scripts: metric learning of descriptor heads on AWFT channels (``train.py``)."""
