@@ -9,6 +9,7 @@ from torch_awft.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.cache import BasesCache
 from torch_awft.config import PrecomputeConfig, load_config
 from torch_awft.curvature import PrincipalCurvature, principal_curvature
+from torch_awft.eigen import eigenpairs, eigenpairs_many
 from torch_awft.errors import CacheError, ConfigError, MeshError, SolverError, TorchAWFTError
 from torch_awft.functions import FUNCTION_NAMES, input_functions
 from torch_awft.mesh import Mesh, MeshReport, MeshWarning, load_mesh, orient_faces, validate_mesh
@@ -20,6 +21,19 @@ _LAZY = {
     "AWFTLayer": "torch_awft.layer",
     "BatchedBases": "torch_awft.layer",
     "collate_bases": "torch_awft.layer",
+    "collate_functions": "torch_awft.layer",
+    "split_batch": "torch_awft.layer",
+    "from_pyg": "torch_awft.pyg",
+    "compute_descriptor": "torch_awft.descriptors",
+    "PRESETS": "torch_awft.descriptors",
+    "DescriptorHead": "torch_awft.heads",
+    "SyntheticHumans": "torch_awft.data",
+    "FaustRegistrations": "torch_awft.data",
+    "FaustR": "torch_awft.data",
+    "MeshFolder": "torch_awft.data",
+    "ShapeSample": "torch_awft.data",
+    "ShapePair": "torch_awft.data",
+    "DatasetNotFoundError": "torch_awft.data",
 }
 
 
@@ -47,6 +61,8 @@ __all__ = [
     "SpectralBases",
     "TorchAWFTError",
     "canonical_config",
+    "eigenpairs",
+    "eigenpairs_many",
     "input_functions",
     "load_config",
     "load_mesh",

@@ -1,0 +1,967 @@
+"""Metric learning on AWFT channels: a :class:`~torch_awft.heads.DescriptorHead` trained with
+triplets on shape pairs with known correspondence (or, with ``model: learned_window``, the AWFT
+window and a head end to end).  CPU only.
+
+Run::
+
+    python training/train.py --config configs/train_synthetic.yaml --out out/train_syn
+    python training/train.py --config configs/train_faust.yaml --data-root /path/to/data \\
+        --out out/train_faust [--epochs N] [--seed S] [--resume]
+
+or ``torch-awft train ...`` (the CLI calls :func:`main`).  From Python: :func:`train`.
+
+What it does
+------------
+1. Datasets from the config (``dataset: synthetic | faust | faust_r``): the training split and
+   a few validation pairs of the test split (FAUST: tr_reg_080 → 081 …).
+2. Input descriptors: the untrained AWFT (``preset``, default ``paper-awft80``, 80 channels)
+   of every shape, computed once from bases served by the precompute cache (``cache``) and
+   kept in memory (``model: learned_window`` also keeps each shape's bases and its input
+   functions).
+3. A :class:`~torch_awft.heads.DescriptorHead` whose input standardisation is fitted on the
+   training descriptors.  Each step takes one training pair and draws ``triplets_per_pair``
+   triplets (:func:`~torch_awft.data.triplets.sample_triplets`: positive = ground truth,
+   negatives farther than ``radius``·√area(Y) along the edges; optionally a fraction of hard
+   negatives, ``"descriptor"`` = nearest in the current embedding outside the ball and/or
+   ``"symmetric"`` = the mirrored ground truth); loss = triplet margin (or contrastive);
+   AdamW with a constant or cosine learning rate.
+4. After each epoch: validation CMC@1 (also CMC@10 and the symmetry-aware CMC@1) with the
+   evaluation package's matcher (:func:`~torch_awft.eval.matching.match_statistics`,
+   ``normalize: column_l2`` like every method in the benchmarks); the untrained AWFT is scored
+   once before training as the baseline ("epoch 0").
+
+Outputs in ``OUT``
+------------------
+``config.yaml``
+    The resolved configuration (defaults filled in, paths resolved).
+``metrics.jsonl``
+    One JSON object per epoch (epoch 0 = the AWFT baseline): ``loss``, ``active`` (fraction
+    of triplets with a positive loss), ``val_cmc1``, ``val`` (all validation numbers), ``lr``,
+    ``seconds``; ``taus`` for the learned window.
+``checkpoint.pt``
+    Written atomically (temporary file + :func:`os.replace`) after every epoch: a
+    :func:`torch.save` dict with ``head_config``, ``head_state`` (what
+    :func:`torch_awft.correspondence._load_head` reads, i.e. ``awft+head:OUT/best.pt``),
+    ``optimizer_state``, ``epoch``, ``step``, ``rng`` (torch generator, torch global and numpy
+    states), ``config``, ``metrics``, ``best``, ``model`` and for ``learned_window`` also
+    ``layer_config`` / ``layer_state`` (the head of such a checkpoint expects the *learned*
+    layer's channels, not the untrained AWFT).  Loadable with ``weights_only=True``.
+``best.pt``
+    The same dict at the epoch with the best validation CMC@1.
+``train.log``
+    The log.
+
+Determinism: every random draw comes from the seeded torch generator (triplets), the seeded
+numpy generator (pair order) or the torch global generator seeded once (initialisation,
+dropout); ``--resume`` restores all three, the optimizer and the step counter, so a resumed
+run ends with the same weights as an uninterrupted one (same thread count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+if __package__ in (None, ""):  # run as a script: make the repository importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from torch_awft.errors import ConfigError  # noqa: E402
+
+__all__ = ["DEFAULTS", "ShapeData", "TrainResult", "load_training_config", "main", "train"]
+
+log = logging.getLogger("torch_awft.training")
+
+CHECKPOINT_FORMAT = 1
+_DATASETS = ("synthetic", "faust", "faust_r")
+_MODELS = ("head", "learned_window")
+_HARD = ("descriptor", "symmetric")
+
+#: Every configuration key with its default.  A YAML file overrides any subset; unknown keys
+#: are an error.
+DEFAULTS: dict[str, Any] = {
+    "name": None,  # free text, logged
+    "dataset": "synthetic",  # synthetic | faust | faust_r
+    "data_root": None,  # folder holding MPI-FAUST/ and FAUST_r/ (default $AWFT_DATA_ROOT)
+    "cache": None,  # bases cache folder; None: $AWFT_CACHE_DIR or ~/.cache/torch_awft/bases;
+    # false: no cache
+    "out": None,  # output folder (default out/train/<config name>)
+    "seed": 0,  # training seed (initialisation, triplets, pair order)
+    "threads": None,  # torch.set_num_threads (None: leave torch's default)
+    "preset": "paper-awft80",  # input descriptor (a "twp" transform preset)
+    "frames": "aligned",  # aligned | reference
+    "k": None,  # eigenpairs (None: the preset's, 200)
+    "model": "head",  # head | learned_window
+    "synthetic": {  # SyntheticHumans of the training set
+        "n_subjects": 3, "n_poses": 4, "resolution": 2, "seed": 0, "pose_scale": 1.0,
+    },
+    "synthetic_val": {  # overrides of "synthetic" for the validation shapes
+        "n_subjects": 2, "n_poses": 2, "seed": 1,
+    },
+    "head": {
+        "out_channels": 32, "hidden": [128, 128], "dropout": 0.0, "log_input": True,
+        "eps": 1.0e-6,
+    },
+    "window": {  # model: learned_window only
+        "learn_tau": True, "window": "rbf", "n_window_params": 4, "lr": 1.0e-2,
+        "checkpoint": False,
+    },
+    "train": {
+        "split": "train",  # faust / faust_r split for training
+        "epochs": 10,
+        "pairs": "all_ordered",  # a pair protocol of the dataset or a list of [i, j]
+        "pairs_per_epoch": None,  # None: every pair once per epoch
+        "steps_per_pair": 1,
+        "triplets_per_pair": 512,
+        "radius": 0.05,  # negatives beyond radius * sqrt(area(Y)) (edge-path distance)
+        "hard": {},  # fraction of triplets per hard-negative kind: descriptor, symmetric
+        "hard_start_epoch": 1,  # first epoch (1-based) that uses hard negatives
+        "loss": "triplet",  # triplet | contrastive
+        "margin": 0.2,
+        "lr": 1.0e-3,
+        "weight_decay": 1.0e-4,
+        "lr_schedule": "cosine",  # constant | cosine (per step, down to lr * lr_min_factor)
+        "lr_min_factor": 0.05,
+        "grad_clip": None,  # max gradient norm (None: off)
+    },
+    "val": {
+        "split": "test",  # faust / faust_r split for validation
+        "pairs": "first_to_rest",  # protocol, or a list of [i, j] (indices or shape names)
+        "n_pairs": 4,  # keep the first n pairs (None: all)
+        "n_queries": None,  # seeded subset of correspondence rows per pair (None: all)
+        "normalize": "column_l2",  # column_l2 | zscore | none (as in the benchmarks)
+        "seed": 0,
+    },
+}
+
+# keys that may differ between a checkpoint's config and a --resume invocation
+_RESUME_FREE = {"out", "data_root", "cache", "threads", "name"}
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------------------------
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any], where: str, path: str = "") -> None:
+    for key, val in over.items():
+        full = f"{path}{key}"
+        if key not in base:
+            allowed = sorted(base)
+            raise ConfigError(f"{where}: unknown key '{full}'; allowed here: {allowed}")
+        if isinstance(base[key], dict) and key != "hard":
+            if val is None:
+                continue
+            if not isinstance(val, Mapping):
+                raise ConfigError(f"{where}: '{full}' must be a mapping, got {val!r}")
+            _merge(base[key], val, where, f"{full}.")
+        else:
+            base[key] = copy.deepcopy(val)
+
+
+def load_training_config(
+    config: str | os.PathLike | Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Defaults ← YAML file (or mapping) ← ``overrides`` (dotted keys allowed), validated.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, unknown key or bad value (the message names it).
+    """
+    cfg = copy.deepcopy(DEFAULTS)
+    where = "<config>"
+    if config is not None:
+        if isinstance(config, Mapping):
+            data: Any = dict(config)
+        else:
+            where = str(config)
+            try:
+                data = yaml.safe_load(Path(config).read_text())
+            except OSError as exc:
+                raise ConfigError(f"{where}: cannot read config ({exc.strerror or exc})") from None
+            except yaml.YAMLError as exc:
+                raise ConfigError(f"{where}: invalid YAML ({exc})") from None
+            data = data or {}
+            if not isinstance(data, dict):
+                raise ConfigError(f"{where}: expected a mapping of keys to values")
+            if cfg["name"] is None and "name" not in data:
+                data["name"] = Path(config).stem
+        _merge(cfg, data, where)
+    for key, val in (overrides or {}).items():
+        if val is None:
+            continue
+        nested: dict[str, Any] = {}
+        cur = nested
+        parts = key.split(".")
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+        cur[parts[-1]] = val
+        _merge(cfg, nested, "overrides")
+    _validate(cfg, where)
+    return cfg
+
+
+def _validate(cfg: dict[str, Any], where: str) -> None:
+    def bad(key: str, allowed: str) -> ConfigError:
+        val: Any = cfg
+        for p in key.split("."):
+            val = val[p]
+        return ConfigError(f"{where}: '{key}' must be {allowed}, got {val!r}")
+
+    if cfg["dataset"] not in _DATASETS:
+        raise bad("dataset", f"one of {_DATASETS}")
+    if cfg["model"] not in _MODELS:
+        raise bad("model", f"one of {_MODELS}")
+    if cfg["frames"] not in ("aligned", "reference"):
+        raise bad("frames", "'aligned' or 'reference'")
+    if cfg["k"] is not None and (not isinstance(cfg["k"], int) or cfg["k"] < 1):
+        raise bad("k", "an integer >= 1 or null")
+    t, v = cfg["train"], cfg["val"]
+    for key in ("epochs", "triplets_per_pair", "steps_per_pair", "hard_start_epoch"):
+        if not isinstance(t[key], int) or t[key] < (0 if key == "epochs" else 1):
+            raise bad(f"train.{key}", "a positive integer")
+    if t["pairs_per_epoch"] is not None and (
+        not isinstance(t["pairs_per_epoch"], int) or t["pairs_per_epoch"] < 1
+    ):
+        raise bad("train.pairs_per_epoch", "a positive integer or null")
+    if t["loss"] not in ("triplet", "contrastive"):
+        raise bad("train.loss", "'triplet' or 'contrastive'")
+    if t["lr_schedule"] not in ("constant", "cosine"):
+        raise bad("train.lr_schedule", "'constant' or 'cosine'")
+    for key in ("radius", "margin", "lr"):
+        if not isinstance(t[key], (int, float)) or not t[key] > 0:
+            raise bad(f"train.{key}", "a number > 0")
+    hard = t["hard"] or {}
+    if not isinstance(hard, Mapping) or any(k not in _HARD for k in hard):
+        raise bad("train.hard", f"a mapping from {_HARD} to fractions")
+    if any(not 0 <= float(x) <= 1 for x in hard.values()) or sum(map(float, hard.values())) > 1:
+        raise bad("train.hard", "fractions in [0, 1] summing to at most 1")
+    t["hard"] = {k: float(x) for k, x in hard.items()}
+    if v["normalize"] not in ("column_l2", "zscore", "none"):
+        raise bad("val.normalize", "one of column_l2, zscore, none")
+    for key in ("n_pairs", "n_queries"):
+        if v[key] is not None and (not isinstance(v[key], int) or v[key] < 1):
+            raise bad(f"val.{key}", "a positive integer or null")
+    if cfg["window"]["window"] not in ("heat", "rbf"):
+        raise bad("window.window", "'heat' or 'rbf'")
+    if not isinstance(cfg["head"]["hidden"], (list, tuple)):
+        raise bad("head.hidden", "a list of layer sizes")
+    cfg["head"]["hidden"] = [int(h) for h in cfg["head"]["hidden"]]
+
+
+def resolve_cache(value: Any) -> Path | None:
+    """The bases cache folder: ``value``, else ``$AWFT_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/torch_awft/bases`` or ``~/.cache/torch_awft/bases``; ``False`` = none."""
+    if value is False or (isinstance(value, str) and value.lower() in ("none", "off", "false")):
+        return None
+    if value is None:
+        env = os.environ.get("AWFT_CACHE_DIR")
+        if env:
+            return Path(env).expanduser()
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+        return base / "torch_awft" / "bases"
+    return Path(value).expanduser()
+
+
+# ---------------------------------------------------------------------------------------------
+# Data
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class ShapeData:
+    """What training keeps of one shape (no mesh, no bases unless the window is learned).
+
+    ``desc`` (N, C) float32 is the untrained AWFT; ``geodesics`` the edge-graph Dijkstra of
+    training shapes; ``functions`` (N, F) float32 and ``bases`` (a one-shape
+    :class:`~torch_awft.layer.BatchedBases`) only for ``model: learned_window``.
+    """
+
+    name: str
+    n_vertices: int
+    area: float
+    vts: np.ndarray
+    vts_sym: np.ndarray | None
+    subject: int | None
+    desc: torch.Tensor
+    geodesics: Any = None
+    functions: torch.Tensor | None = None
+    bases: Any = None
+
+
+def _preset(cfg: Mapping[str, Any]):
+    from torch_awft.descriptors import PRESETS
+
+    if cfg["preset"] not in PRESETS:
+        raise ConfigError(f"unknown preset {cfg['preset']!r}; choose from {sorted(PRESETS)}")
+    p = PRESETS[cfg["preset"]]
+    if p.kind != "transform" or p.mode != "twp":
+        raise ConfigError(f"preset {p.name!r} is not a TWP transform preset (AWFT/WFT)")
+    if cfg["k"] is not None:
+        p = dataclasses.replace(p, k=int(cfg["k"]))
+    return p
+
+
+def _datasets(cfg: Mapping[str, Any]):
+    """(training dataset, validation dataset) with lazy bases through the cache."""
+    from torch_awft.descriptors import preset_config
+
+    pc = preset_config(_preset(cfg), cfg["frames"])
+    cache = resolve_cache(cfg["cache"])
+    kw = {"cache": None if cache is None else str(cache), "precompute_config": pc}
+    if cfg["dataset"] == "synthetic":
+        from torch_awft.data.synthetic import SyntheticHumans
+
+        syn = dict(cfg["synthetic"])
+        val = {**syn, **cfg["synthetic_val"]}
+        return SyntheticHumans(**syn, **kw), SyntheticHumans(**val, **kw)
+    root = cfg["data_root"]
+    if cfg["dataset"] == "faust":
+        from torch_awft.data.faust import FaustRegistrations as cls
+    else:
+        from torch_awft.data.faust_r import FaustR as cls
+    return (cls(root, split=cfg["train"]["split"], **kw),
+            cls(root, split=cfg["val"]["split"], **kw))
+
+
+def _index_pairs(dataset: Any, spec: Any, n: int | None = None) -> list[tuple[int, int]]:
+    if isinstance(spec, str):
+        pairs = dataset.pairs(spec)
+    else:
+        pairs = []
+        for p in spec:
+            if len(p) != 2:
+                raise ConfigError(f"pairs: each entry must be [i, j], got {p!r}")
+            pairs.append(tuple(dataset._index(q) for q in p))
+    if not pairs:
+        raise ConfigError(f"no pairs from {spec!r} in {dataset!r}")
+    return pairs[:n] if n is not None else pairs
+
+
+def _window_operators(preset: Any) -> list[tuple[float, float]]:
+    return [(float(a), math.radians(t)) for a, t in preset.slots]
+
+
+def prepare_shapes(
+    dataset: Any,
+    indices: Sequence[int],
+    cfg: Mapping[str, Any],
+    *,
+    geodesics: bool,
+    progress: bool = True,
+    desc: str = "shapes",
+) -> dict[int, ShapeData]:
+    """Compute (or read) each shape's bases once and keep what training needs."""
+    from tqdm import tqdm
+
+    from torch_awft.data.triplets import EdgeGeodesics
+    from torch_awft.descriptors import _functions, compute_descriptor
+    from torch_awft.layer import collate_bases
+
+    preset = _preset(cfg)
+    window = cfg["model"] == "learned_window"
+    out: dict[int, ShapeData] = {}
+    for i in tqdm(list(indices), desc=desc, unit="shape", disable=not progress, file=sys.stderr):
+        s = dataset[i]
+        if s.vts is None:
+            raise ConfigError(f"{s.name}: no correspondence rows (vts); cannot train on it")
+        bases = s.bases.truncate(preset.k)
+        d, _ = compute_descriptor(s.mesh, preset, frames=cfg["frames"], bases=bases)
+        rec = ShapeData(
+            name=s.name, n_vertices=s.n_vertices, area=float(s.mesh.area),
+            vts=np.asarray(s.vts, np.int64),
+            vts_sym=None if s.vts_sym is None else np.asarray(s.vts_sym, np.int64),
+            subject=s.subject, desc=torch.as_tensor(d, dtype=torch.float32),
+        )
+        if geodesics:
+            rec.geodesics = EdgeGeodesics(s.mesh)
+        if window:
+            f = _functions(preset, s.mesh, bases, cfg["frames"])
+            rec.functions = torch.as_tensor(f, dtype=torch.float32)
+            rec.bases = collate_bases([bases], operators=_window_operators(preset),
+                                      n_eig=preset.k, dtype=torch.float32)
+        out[int(i)] = rec
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Model
+# ---------------------------------------------------------------------------------------------
+
+
+def build_model(cfg: Mapping[str, Any], in_channels: int) -> torch.nn.Module:
+    """A :class:`DescriptorHead`, or :class:`LearnedAWFT` (window + head) for learned_window."""
+    from torch_awft.heads import DescriptorHead, LearnedAWFT
+    from torch_awft.layer import AWFTLayer
+
+    h = cfg["head"]
+    head = DescriptorHead(in_channels, out_channels=int(h["out_channels"]), hidden=h["hidden"],
+                          log_input=bool(h["log_input"]), eps=float(h["eps"]),
+                          dropout=float(h["dropout"]))
+    if cfg["model"] == "head":
+        return head
+    p, w = _preset(cfg), cfg["window"]
+    layer = AWFTLayer(taus=p.taus, n_eig=p.k, output="twp", normalize=p.normalize,
+                      operators=_window_operators(p), function_names=list(p.functions),
+                      learn_tau=bool(w["learn_tau"]), window=w["window"],
+                      n_window_params=int(w["n_window_params"]),
+                      checkpoint=bool(w["checkpoint"]))
+    return LearnedAWFT(layer, head)
+
+
+def _head(model: torch.nn.Module):
+    return model.head if hasattr(model, "layer") else model
+
+
+def embed(model: torch.nn.Module, shape: ShapeData) -> torch.Tensor:
+    """Embedding (N, D) of one shape (with autograd when enabled)."""
+    if hasattr(model, "layer"):
+        return model(shape.functions, shape.bases)
+    return model(shape.desc)
+
+
+def layer_config(layer: Any) -> dict[str, Any]:
+    """Constructor arguments of an AWFTLayer built by :func:`build_model`."""
+    return {
+        "taus": [float(t) for t in layer._init_taus.tolist()], "n_eig": layer.n_eig,
+        "output": layer.output, "normalize": layer.normalize,
+        "operators": [[float(o.alpha), float(o.theta)] for o in layer.operators],
+        "function_names": list(layer.function_names or []), "freq0": layer.freq0,
+        "learn_tau": layer.learn_tau, "window": layer.window,
+        "n_window_params": layer.n_window_params,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Triplets, loss, validation
+# ---------------------------------------------------------------------------------------------
+
+
+def draw_triplets(
+    x: ShapeData,
+    y: ShapeData,
+    tc: Mapping[str, Any],
+    generator: torch.Generator,
+    *,
+    use_hard: bool,
+    emb_x: torch.Tensor | None = None,
+    emb_y: torch.Tensor | None = None,
+):
+    """Triplets of one pair: uniform negatives plus the configured hard-negative fractions."""
+    from torch_awft.data.triplets import Triplets, sample_triplets
+
+    n = int(tc["triplets_per_pair"])
+    counts: dict[str | None, int] = {}
+    if use_hard:
+        for kind, frac in tc["hard"].items():
+            c = int(round(frac * n))
+            if kind == "symmetric" and y.vts_sym is None:
+                continue  # no mirrored ground truth: those triplets stay uniform
+            if c:
+                counts[kind] = c
+    counts = {None: n - sum(counts.values()), **counts}
+    radius = float(tc["radius"]) * math.sqrt(y.area)
+    parts = []
+    for kind, c in counts.items():
+        if c <= 0:
+            continue
+        parts.append(sample_triplets(
+            x.vts, y.vts, y.n_vertices, c, radius, y.geodesics, hard=kind, hard_fraction=1.0,
+            desc_x=emb_x if kind == "descriptor" else None,
+            desc_y=emb_y if kind == "descriptor" else None,
+            target_sym=y.vts_sym if kind == "symmetric" else None, generator=generator,
+        ))
+    return Triplets(*(torch.cat([getattr(p, f) for p in parts]) for f in Triplets._fields))
+
+
+def _loss(a: torch.Tensor, p: torch.Tensor, n: torch.Tensor, tc: Mapping[str, Any]):
+    from torch_awft.heads import contrastive_loss, triplet_loss
+
+    if tc["loss"] == "contrastive":
+        loss = contrastive_loss(a, p, n, margin=float(tc["margin"]))
+        with torch.no_grad():
+            active = ((a - n).norm(dim=-1) < float(tc["margin"])).float().mean()
+    else:
+        loss = triplet_loss(a, p, n, margin=float(tc["margin"]))
+        with torch.no_grad():
+            gap = (a - p).norm(dim=-1) - (a - n).norm(dim=-1) + float(tc["margin"])
+            active = (gap > 0).float().mean()
+    return loss, float(active)
+
+
+@torch.no_grad()
+def validate(
+    embeddings: Mapping[int, np.ndarray],
+    shapes: Mapping[int, ShapeData],
+    pairs: Sequence[tuple[int, int]],
+    vc: Mapping[str, Any],
+) -> dict[str, Any]:
+    """CMC@1, CMC@10 and the symmetry-aware CMC@1 averaged over ``pairs``."""
+    from torch_awft.eval.matching import match_statistics
+
+    per_pair = []
+    for i, j in pairs:
+        x, y = shapes[i], shapes[j]
+        rows = np.arange(x.vts.size)
+        if vc["n_queries"] is not None and vc["n_queries"] < rows.size:
+            rng = np.random.default_rng([int(vc["seed"]), i, j])
+            rows = np.sort(rng.choice(rows.size, int(vc["n_queries"]), replace=False))
+        gt_sym = None
+        if y.vts_sym is not None:
+            gt_sym = y.vts_sym[rows]
+            gt_sym = np.where(gt_sym >= 0, gt_sym, y.vts[rows])
+        st = match_statistics(embeddings[i], embeddings[j], y.vts[rows], queries=x.vts[rows],
+                              gt_sym=gt_sym, normalize=vc["normalize"], negatives=None)
+        r = st.ranks
+        rec = {"x": x.name, "y": y.name, "cmc1": float(np.mean(r == 1)),
+               "cmc10": float(np.mean(r <= 10))}
+        if st.ranks_mirror is not None:
+            rec["cmc1_sym"] = float(np.mean(np.minimum(r, st.ranks_mirror) == 1))
+        per_pair.append(rec)
+    out: dict[str, Any] = {
+        key: float(np.mean([p[key] for p in per_pair]))
+        for key in ("cmc1", "cmc10", "cmc1_sym") if all(key in p for p in per_pair)
+    }
+    out["pairs"] = per_pair
+    return out
+
+
+def _val_embeddings(model: torch.nn.Module, shapes: Mapping[int, ShapeData]) -> dict:
+    was = model.training
+    model.eval()
+    with torch.no_grad():
+        out = {i: embed(model, s).to(torch.float64).numpy() for i, s in shapes.items()}
+    model.train(was)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints
+# ---------------------------------------------------------------------------------------------
+
+
+def _atomic(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    _atomic(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def _atomic_torch(path: Path, obj: Any) -> None:
+    _atomic(path, lambda tmp: torch.save(obj, tmp))
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """A training checkpoint (``weights_only=True``: plain tensors and containers only)."""
+    return torch.load(Path(path), map_location="cpu", weights_only=True)
+
+
+def _plain(obj: Any) -> Any:
+    """JSON/YAML/weights_only-safe copy (tuples → lists, numpy scalars → Python)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns."""
+
+    model: torch.nn.Module
+    out: Path
+    metrics: list[dict[str, Any]]
+    baseline: dict[str, Any]
+    best: dict[str, Any] | None
+    seconds: float
+    config: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def head(self):
+        return _head(self.model)
+
+
+def _semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any]) -> list[str]:
+    """Keys (dotted) whose values differ, ignoring the ones a resumed run may change."""
+    out = []
+    for key in sorted(set(new) | set(old)):
+        if key in _RESUME_FREE:
+            continue
+        a, b = new.get(key), old.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping) and key != "hard":
+            out += [f"{key}.{k}" for k in sorted(set(a) | set(b))
+                    if (key, k) != ("train", "epochs") and _plain(a.get(k)) != _plain(b.get(k))]
+        elif _plain(a) != _plain(b):
+            out.append(key)
+    return out
+
+
+def _lr_factor(tc: Mapping[str, Any], step: int, total: int) -> float:
+    if tc["lr_schedule"] == "constant" or total <= 1:
+        return 1.0
+    lo = float(tc["lr_min_factor"])
+    return lo + (1.0 - lo) * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
+
+
+def train(
+    config: str | os.PathLike | Mapping[str, Any] | None = None,
+    *,
+    out: str | os.PathLike | None = None,
+    resume: bool = False,
+    overrides: Mapping[str, Any] | None = None,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> TrainResult:
+    """Train as configured; see the module docstring.
+
+    Parameters
+    ----------
+    config : YAML path or mapping (None: the defaults; with ``resume``, the checkpoint's)
+    out : output folder (overrides ``config["out"]``)
+    resume : continue from ``OUT/checkpoint.pt`` when it exists (else start afresh)
+    overrides : dotted keys, e.g. ``{"train.epochs": 3, "seed": 1, "data_root": ...}``
+    progress : tqdm bars on stderr
+    stop_after : stop after this epoch (an interruption, for tests); resume later
+    """
+    t_start = time.perf_counter()
+    overrides = dict(overrides or {})
+    if out is not None:
+        overrides["out"] = str(out)
+    cfg = load_training_config(config, overrides)
+    if cfg["out"] is None:
+        cfg["out"] = str(Path("out") / "train" / (cfg["name"] or cfg["dataset"]))
+    out_dir = Path(cfg["out"]).expanduser()
+    ckpt_path, best_path = out_dir / "checkpoint.pt", out_dir / "best.pt"
+
+    ckpt = None
+    if resume and ckpt_path.is_file():
+        ckpt = load_checkpoint(ckpt_path)
+        old = load_training_config(ckpt["config"])
+        if config is None:  # the checkpoint's config, with the command line's overrides
+            cfg = load_training_config(old, overrides)
+        diff = _semantic_diff(cfg, old)
+        if diff:
+            raise ConfigError(
+                f"--resume: the config differs from {ckpt_path}'s in {diff}; use the same "
+                f"config (only train.epochs and {sorted(_RESUME_FREE)} may change) or start "
+                "a new run without --resume"
+            )
+    elif resume:
+        log.info("--resume: no %s yet, starting a new run", ckpt_path)
+    cfg["out"] = str(out_dir)
+    cfg["cache"] = None if resolve_cache(cfg["cache"]) is None else str(resolve_cache(cfg["cache"]))
+    cfg = _plain(cfg)
+
+    if cfg["threads"] is not None:
+        torch.set_num_threads(int(cfg["threads"]))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out_dir / "train.log")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    if log.getEffectiveLevel() > logging.INFO:
+        log.setLevel(logging.INFO)
+    try:
+        return _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start)
+    finally:
+        log.removeHandler(handler)
+        handler.close()
+
+
+def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start) -> TrainResult:
+    from tqdm import tqdm
+
+    tc, vc = cfg["train"], cfg["val"]
+    _atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+    log.info("training %s (%s, model=%s) -> %s", cfg["name"] or "", cfg["dataset"],
+             cfg["model"], out_dir)
+    log.info("bases cache: %s", cfg["cache"] or "none")
+
+    # -- data -----------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    train_ds, val_ds = _datasets(cfg)
+    train_pairs = _index_pairs(train_ds, tc["pairs"])
+    val_pairs = _index_pairs(val_ds, vc["pairs"], vc["n_pairs"])
+    train_idx = sorted({i for p in train_pairs for i in p})
+    val_idx = sorted({i for p in val_pairs for i in p})
+    shapes = prepare_shapes(train_ds, train_idx, cfg, geodesics=True, progress=progress,
+                            desc="train shapes")
+    val_shapes = prepare_shapes(val_ds, val_idx, cfg, geodesics=False, progress=progress,
+                                desc="val shapes")
+    t_data = time.perf_counter() - t0
+    log.info("%d training shapes (%d pairs), %d validation pairs over %d shapes; "
+             "descriptors in %.1f s", len(shapes), len(train_pairs), len(val_pairs),
+             len(val_shapes), t_data)
+
+    # -- model, optimiser, generators -------------------------------------------------------
+    seed = int(cfg["seed"])
+    torch.manual_seed(seed)
+    in_channels = next(iter(shapes.values())).desc.shape[1]
+    model = build_model(cfg, in_channels)
+    head = _head(model)
+    head.fit_normalization([s.desc for s in shapes.values()])
+    groups = [{"params": list(head.parameters()), "lr": float(tc["lr"]),
+               "weight_decay": float(tc["weight_decay"])}]
+    if hasattr(model, "layer"):
+        groups.append({"params": list(model.layer.parameters()),
+                       "lr": float(cfg["window"]["lr"]), "weight_decay": 0.0})
+    for g in groups:
+        g["base_lr"] = g["lr"]
+    opt = torch.optim.AdamW(groups)
+    gen = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    n_per_epoch = min(len(train_pairs), tc["pairs_per_epoch"] or len(train_pairs))
+    total_steps = int(tc["epochs"]) * n_per_epoch * int(tc["steps_per_pair"])
+
+    metrics: list[dict[str, Any]] = []
+    best: dict[str, Any] | None = None
+    epoch, step = 0, 0
+    if ckpt is not None:
+        if ckpt.get("format") != CHECKPOINT_FORMAT:
+            raise ConfigError(f"{ckpt_path}: unknown checkpoint format {ckpt.get('format')!r}")
+        head.load_state_dict(ckpt["head_state"])
+        if hasattr(model, "layer"):
+            model.layer.load_state_dict(ckpt["layer_state"])
+        opt.load_state_dict(ckpt["optimizer_state"])
+        gen.set_state(ckpt["rng"]["torch_generator"])
+        torch.set_rng_state(ckpt["rng"]["torch_global"])
+        rng.bit_generator.state = ckpt["rng"]["numpy"]
+        epoch, step = int(ckpt["epoch"]), int(ckpt["step"])
+        metrics, best = list(ckpt["metrics"]), ckpt["best"]
+        log.info("resumed from %s at epoch %d (step %d)", ckpt_path, epoch, step)
+        _write_metrics(out_dir, metrics)
+    baseline = metrics[0].get("val", {}) if metrics else {}
+    if not metrics:
+        emb = {i: s.desc.to(torch.float64).numpy() for i, s in val_shapes.items()}
+        baseline = validate(emb, val_shapes, val_pairs, vc)
+        metrics.append({"epoch": 0, "model": f"untrained {cfg['preset']}",
+                        "val_cmc1": baseline["cmc1"], "val": baseline})
+        _write_metrics(out_dir, metrics)
+        log.info("baseline (untrained %s): val CMC@1 %.4f  CMC@10 %.4f  sym CMC@1 %s",
+                 cfg["preset"], baseline["cmc1"], baseline["cmc10"],
+                 _fmt(baseline.get("cmc1_sym")))
+
+    # -- epochs -----------------------------------------------------------------------------
+    model.train()
+    while epoch < int(tc["epochs"]):
+        epoch += 1
+        t_ep = time.perf_counter()
+        order = rng.permutation(len(train_pairs))[:n_per_epoch]
+        use_hard = bool(tc["hard"]) and epoch >= int(tc["hard_start_epoch"])
+        mine = use_hard and tc["hard"].get("descriptor", 0) > 0
+        losses, actives = [], []
+        bar = tqdm(order, desc=f"epoch {epoch}/{tc['epochs']}", unit="pair",
+                   disable=not progress, file=sys.stderr, leave=False)
+        for k in bar:
+            x, y = shapes[train_pairs[k][0]], shapes[train_pairs[k][1]]
+            for _ in range(int(tc["steps_per_pair"])):
+                f = _lr_factor(tc, step, total_steps)
+                for g in opt.param_groups:
+                    g["lr"] = g["base_lr"] * f
+                loss, active = _step(model, opt, x, y, tc, gen, use_hard, mine)
+                losses.append(loss)
+                actives.append(active)
+                step += 1
+            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
+        bar.close()
+        t_train = time.perf_counter() - t_ep
+        val = validate(_val_embeddings(model, val_shapes), val_shapes, val_pairs, vc)
+        rec: dict[str, Any] = {
+            "epoch": epoch, "step": step, "loss": float(np.mean(losses)),
+            "active": float(np.mean(actives)), "val_cmc1": val["cmc1"], "val": val,
+            "lr": float(opt.param_groups[0]["lr"]), "hard": use_hard,
+            "seconds_train": round(t_train, 3),
+            "seconds": round(time.perf_counter() - t_ep, 3),
+        }
+        if hasattr(model, "layer"):
+            rec["taus"] = [float(t) for t in model.layer.taus.detach().tolist()]
+        metrics.append(rec)
+        improved = best is None or val["cmc1"] > best["val_cmc1"]
+        if improved:
+            best = {"epoch": epoch, "val_cmc1": val["cmc1"]}
+        state = _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best)
+        _atomic_torch(ckpt_path, state)
+        if improved:
+            _atomic_torch(best_path, state)
+        _write_metrics(out_dir, metrics)
+        log.info("epoch %d/%d  loss %.4f  active %.3f  val CMC@1 %.4f  CMC@10 %.4f  "
+                 "sym CMC@1 %s  best %.4f @%d  %.1f s%s", epoch, tc["epochs"], rec["loss"],
+                 rec["active"], val["cmc1"], val["cmc10"], _fmt(val.get("cmc1_sym")),
+                 best["val_cmc1"], best["epoch"], rec["seconds"],
+                 f"  taus {rec['taus']}" if "taus" in rec else "")
+        if stop_after is not None and epoch >= stop_after and epoch < int(tc["epochs"]):
+            log.info("stopping after epoch %d as asked (resume with --resume)", epoch)
+            break
+    seconds = time.perf_counter() - t_start
+    if best is not None:
+        log.info("done in %.1f s: val CMC@1 %.4f (untrained %s) -> %.4f (best, epoch %d); "
+                 "best checkpoint %s", seconds, baseline.get("cmc1", float("nan")),
+                 cfg["preset"], best["val_cmc1"], best["epoch"], best_path)
+    return TrainResult(model=model, out=out_dir, metrics=metrics, baseline=baseline, best=best,
+                       seconds=seconds, config=cfg)
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.4f}"
+
+
+def _step(model, opt, x: ShapeData, y: ShapeData, tc, gen, use_hard: bool, mine: bool):
+    """One optimisation step on the triplets of pair (x, y); returns (loss, active)."""
+    window = hasattr(model, "layer")
+    if window:  # the whole shapes go through the layer anyway
+        ex, ey = embed(model, x), embed(model, y)
+        mx, my = ex.detach(), ey.detach()
+    else:
+        mx = my = None
+        if mine:
+            model.eval()
+            with torch.no_grad():
+                mx, my = model(x.desc), model(y.desc)
+            model.train()
+    t = draw_triplets(x, y, tc, gen, use_hard=use_hard, emb_x=mx, emb_y=my)
+    if window:
+        a, p, n = ex[t.anchor], ey[t.positive], ey[t.negative]
+    else:
+        a = model(x.desc[t.anchor])
+        pn = model(y.desc[torch.cat([t.positive, t.negative])])
+        p, n = pn[: t.positive.numel()], pn[t.positive.numel():]
+    loss, active = _loss(a, p, n, tc)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if tc["grad_clip"] is not None:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), float(tc["grad_clip"]))
+    opt.step()
+    return float(loss.detach()), active
+
+
+def _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best) -> dict[str, Any]:
+    head = _head(model)
+    state: dict[str, Any] = {
+        "format": CHECKPOINT_FORMAT,
+        "model": cfg["model"],
+        "head_config": _plain(head.config()),
+        "head_state": {k: v.detach().clone() for k, v in head.state_dict().items()},
+        "optimizer_state": opt.state_dict(),
+        "epoch": epoch,
+        "step": step,
+        "rng": {"torch_generator": gen.get_state(), "torch_global": torch.get_rng_state(),
+                "numpy": _plain(rng.bit_generator.state)},
+        "config": cfg,
+        "metrics": _plain(metrics),
+        "best": best,
+        "input": {"preset": cfg["preset"], "frames": cfg["frames"]},
+    }
+    if hasattr(model, "layer"):
+        state["layer_config"] = layer_config(model.layer)
+        state["layer_state"] = {k: v.detach().clone()
+                                for k, v in model.layer.state_dict().items()}
+    return state
+
+
+def _write_metrics(out_dir: Path, metrics: Sequence[Mapping[str, Any]]) -> None:
+    _atomic_text(out_dir / "metrics.jsonl",
+                 "".join(json.dumps(_plain(m)) + "\n" for m in metrics))
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=prog,
+        description="Train a descriptor head on AWFT channels with triplet losses (CPU).",
+    )
+    p.add_argument("--config", help="training YAML (e.g. configs/train_synthetic.yaml); "
+                                    "optional with --resume (the checkpoint's is used)")
+    p.add_argument("--data-root", help="folder holding MPI-FAUST/ or FAUST_r/ "
+                                       "(default $AWFT_DATA_ROOT)")
+    p.add_argument("--out", help="output folder (default: the config's 'out', else "
+                                 "out/train/<config name>)")
+    p.add_argument("--epochs", type=int, help="total epochs (overrides train.epochs)")
+    p.add_argument("--seed", type=int, help="training seed (overrides 'seed')")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.pt (starts afresh if there is none)")
+    p.add_argument("--cache", help="bases cache folder (overrides 'cache'; 'none' disables)")
+    p.add_argument("--model", choices=_MODELS, help="overrides 'model'")
+    p.add_argument("--threads", type=int, help="torch threads (overrides 'threads')")
+    p.add_argument("--stop-after", type=int, metavar="N",
+                   help="stop after epoch N (as if interrupted; continue with --resume)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+    return p
+
+
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    args = build_parser(prog).parse_args(argv)
+    if not log.handlers and not logging.getLogger().handlers:
+        h = logging.StreamHandler(sys.stdout)
+        h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        log.addHandler(h)
+        log.propagate = False
+    log.setLevel(logging.WARNING if args.quiet else logging.INFO)
+    if args.config is None and not args.resume:
+        print("error: --config is required (or --resume with --out)", file=sys.stderr)
+        return 2
+    if args.config is None and args.out is None:
+        print("error: --resume without --config needs --out", file=sys.stderr)
+        return 2
+    overrides = {"data_root": args.data_root, "train.epochs": args.epochs, "seed": args.seed,
+                 "cache": args.cache, "model": args.model, "threads": args.threads}
+    from torch_awft.errors import TorchAWFTError
+
+    try:
+        res = train(args.config, out=args.out, resume=args.resume, overrides=overrides,
+                    progress=not args.no_progress, stop_after=args.stop_after)
+    except (TorchAWFTError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        b = res.best or {}
+        print(f"val CMC@1: untrained {res.baseline.get('cmc1', float('nan')):.4f} -> "
+              f"trained {b.get('val_cmc1', float('nan')):.4f} (epoch {b.get('epoch')}); "
+              f"{res.seconds:.1f} s; checkpoints in {res.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
