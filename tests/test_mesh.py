@@ -734,3 +734,17 @@ def test_psb_meshes_uint16(data_root):
         assert m.faces.max() == m.n_vertices - 1
         chi = m.report.euler_characteristic
         assert chi == (0 if i in (93, 121) else 2)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.__name__[5:] for c in CASES])
+def test_bad_mesh_precompute_writes_nothing(case, tmp_path, meshes):
+    from torch_awft.precompute import precompute
+
+    args, pattern = case(tmp_path, meshes)
+    mesh_arg = args[0] if len(args) == 1 else (args[0], args[1])
+    cache = tmp_path / "cache"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        with pytest.raises(MeshError, match=pattern):
+            precompute(mesh_arg, k=4, cache=cache)
+    assert not cache.exists() or not any(cache.iterdir())

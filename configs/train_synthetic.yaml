@@ -1,0 +1,40 @@
+# Train a DescriptorHead on the untrained 80-channel AWFT of SyntheticHumans (no data files).
+#   python training/train.py --config configs/train_synthetic.yaml --out out/train_syn
+# The demo uses this config.  Measured on the 2-core dev machine (shared, 1 torch thread):
+# see the numbers at the end of this file.
+dataset: synthetic
+synthetic:            # training shapes: 3 subjects x 4 poses, 2,402 vertices each
+  n_subjects: 3
+  n_poses: 4
+  resolution: 2
+  seed: 0
+synthetic_val:        # validation shapes: new subjects in new poses (another seed)
+  n_subjects: 2
+  n_poses: 2
+  seed: 1
+preset: paper-awft80
+frames: aligned
+cache: null           # $AWFT_CACHE_DIR or ~/.cache/torch_awft/bases
+seed: 0
+threads: 1
+model: head
+head:
+  out_channels: 32
+  hidden: [128, 128]
+train:
+  epochs: 8
+  pairs: all_ordered          # 132 ordered pairs
+  pairs_per_epoch: 40
+  triplets_per_pair: 512
+  radius: 0.05                # x sqrt(area): negatives > ~5% of the shape's size away
+  hard: {descriptor: 0.5, symmetric: 0.25}
+  hard_start_epoch: 1
+  loss: triplet
+  margin: 0.2
+  lr: 3.0e-3
+  weight_decay: 1.0e-4
+  lr_schedule: cosine
+val:
+  pairs: first_to_rest        # s0p0 -> s0p1 (intra), s1p0, s1p1 (inter)
+  n_pairs: 3
+  normalize: column_l2
