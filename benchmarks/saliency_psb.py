@@ -189,6 +189,25 @@ def aggregate(records: list[dict], methods: list[str]):
     return out, cats
 
 
+def add_budget(rec: dict, args) -> bool:
+    """Add ``rec["budget"][method]``: AUCs of the G strongest points (G = landmark count).
+
+    Returns whether anything was added (the record is then rewritten)."""
+    todo = [m for m in rec["methods"] if m not in rec.get("budget", {})]
+    if not todo:
+        return False
+    mesh = load_mesh(args.data / "PSB" / "meshes" / f"{rec['model']}.ply")
+    geo = MeshGeodesics(mesh.vertices, mesh.faces_oriented, args.geodesic)
+    gt = load_proxy_ground_truth(args.data, rec["model"], mesh.n_vertices)
+    gd = geo.distances(gt.points)
+    rec.setdefault("budget", {})
+    for m in todo:
+        top = rec["methods"][m]["points"][: gt.points.size]
+        c = error_curves(gt.points, top, gt_distances=gd, diameter=rec["diameter"])
+        rec["budget"][m] = c.auc()
+    return True
+
+
 def write_outputs(records: list[dict], args, params: dict, wall: float) -> str:
     methods = [m for m in args.methods if any(m in r["methods"] for r in records)]
     agg, cats = aggregate(records, methods)
@@ -283,6 +302,21 @@ def write_outputs(records: list[dict], args, params: dict, wall: float) -> str:
             f"{auc(agg[(m, c)]['FNE'], r):.2f} / {auc(agg[(m, c)]['FPE'], r):.2f}" for c in cats[1:]
         ]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    budget = [rec.get("budget", {}) for rec in records]
+    if all(m in b for b in budget for m in methods):
+        lines += [
+            "",
+            "Extra analysis (not part of the protocol): equal budget — each method's G "
+            "strongest points, G = the model's landmark count, so that FNE and FPE are "
+            "comparable across methods that return different numbers of points.",
+            "",
+            "| method | AUC FNE (top-G) | AUC FPE (top-G) |",
+            "|---|---|---|",
+        ]
+        for m in methods:
+            fne = np.mean([b[m]["FNE"] for b in budget])
+            fpe = np.mean([b[m]["FPE"] for b in budget])
+            lines.append(f"| {m} | {fne:.3f} | {fpe:.3f} |")
     close = sum(rec["close_pairs_2sigma"] for rec in records)
     lines += [
         "",
@@ -411,6 +445,9 @@ def main(argv=None) -> int:
                 rec = old
         if rec is None:
             rec = run_model(mid, cat, args, params)
+            add_budget(rec, args)
+            f.write_text(json.dumps(rec))
+        elif add_budget(rec, args):
             f.write_text(json.dumps(rec))
         records.append(rec)
     print(write_outputs(records, args, params, time.perf_counter() - t0))

@@ -516,7 +516,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "scaling": args.scaling, "psb_split": args.psb_split, "gps_dim": args.gps_dim,
         "wft_preset": args.wft_preset, "frames": args.frames, "seed": args.seed,
     }
-    if args.tables_only:
+    if args.tables_only:  # the settings of the run that wrote the CSV, when recorded
+        saved = out / "settings.json"
+        if saved.is_file():
+            settings = json.loads(saved.read_text())
         print(write_tables(read_rows(csv_path), out / "table.md", settings))
         return 0
     if root is None:

@@ -8,10 +8,9 @@ synthetic:            # training shapes: 3 subjects x 4 poses, 2,402 vertices ea
   n_poses: 4
   resolution: 2
   seed: 0
-synthetic_val:        # validation shapes: new subjects in new poses (another seed)
-  n_subjects: 2
-  n_poses: 2
-  seed: 1
+synthetic_val:        # validation shapes: held-out subjects 3 and 4 in the training poses
+  n_subjects: 5       # (same seed: subjects 0-2 and the poses are the training ones), the
+  seed: 0             # FAUST protocol (test subjects 8-9 in the same 10 poses)
 preset: paper-awft80
 frames: aligned
 cache: null           # $AWFT_CACHE_DIR or ~/.cache/torch_awft/bases
@@ -35,6 +34,9 @@ train:
   weight_decay: 1.0e-4
   lr_schedule: cosine
 val:
-  pairs: first_to_rest        # s0p0 -> s0p1 (intra), s1p0, s1p1 (inter)
-  n_pairs: 3
+  pairs:                      # one intra- and two inter-subject pairs of unseen subjects
+    - [synth_s03_p00, synth_s03_p01]
+    - [synth_s03_p00, synth_s04_p00]
+    - [synth_s03_p00, synth_s04_p02]
+  n_pairs: null
   normalize: column_l2

@@ -62,6 +62,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -100,6 +101,7 @@ DEFAULTS: dict[str, Any] = {
     "data_root": None,  # folder holding MPI-FAUST/ and FAUST_r/ (default $AWFT_DATA_ROOT)
     "cache": None,  # bases cache folder; None: $AWFT_CACHE_DIR or ~/.cache/torch_awft/bases;
     # false: no cache
+    "descriptor_cache": True,  # also keep the input descriptors in <cache>/descriptors/
     "out": None,  # output folder (default out/train/<config name>)
     "seed": 0,  # training seed (initialisation, triplets, pair order)
     "threads": None,  # torch.set_num_threads (None: leave torch's default)
@@ -110,8 +112,8 @@ DEFAULTS: dict[str, Any] = {
     "synthetic": {  # SyntheticHumans of the training set
         "n_subjects": 3, "n_poses": 4, "resolution": 2, "seed": 0, "pose_scale": 1.0,
     },
-    "synthetic_val": {  # overrides of "synthetic" for the validation shapes
-        "n_subjects": 2, "n_poses": 2, "seed": 1,
+    "synthetic_val": {  # the validation generator; null = as in "synthetic"
+        "n_subjects": None, "n_poses": None, "resolution": None, "seed": 1, "pose_scale": None,
     },
     "head": {
         "out_channels": 32, "hidden": [128, 128], "dropout": 0.0, "log_input": True,
@@ -138,6 +140,7 @@ DEFAULTS: dict[str, Any] = {
         "lr_schedule": "cosine",  # constant | cosine (per step, down to lr * lr_min_factor)
         "lr_min_factor": 0.05,
         "grad_clip": None,  # max gradient norm (None: off)
+        "input_noise": 0.0,  # std of Gaussian noise on the standardised log-inputs (head only)
     },
     "val": {
         "split": "test",  # faust / faust_r split for validation
@@ -331,7 +334,7 @@ def _datasets(cfg: Mapping[str, Any]):
         from torch_awft.data.synthetic import SyntheticHumans
 
         syn = dict(cfg["synthetic"])
-        val = {**syn, **cfg["synthetic_val"]}
+        val = {**syn, **{k: v for k, v in cfg["synthetic_val"].items() if v is not None}}
         return SyntheticHumans(**syn, **kw), SyntheticHumans(**val, **kw)
     root = cfg["data_root"]
     if cfg["dataset"] == "faust":
@@ -356,6 +359,52 @@ def _index_pairs(dataset: Any, spec: Any, n: int | None = None) -> list[tuple[in
     return pairs[:n] if n is not None else pairs
 
 
+def _check_disjoint(cfg: Mapping[str, Any], train_ds: Any, train_idx: Sequence[int],
+                    val_ds: Any, val_idx: Sequence[int]) -> None:
+    """Refuse validation shapes that are training shapes."""
+    if cfg["dataset"] == "synthetic":
+        a, b = train_ds, val_ds
+        same = (a.seed, a.resolution, a.pose_scale) == (b.seed, b.resolution, b.pose_scale)
+        if not same:
+            return
+        train_names = {a.names[i] for i in train_idx}
+    else:
+        train_names = {train_ds.names[i] for i in train_idx}
+    both = sorted(train_names & {val_ds.names[i] for i in val_idx})
+    if both:
+        raise ConfigError(f"validation pairs use training shapes {both[:4]}; choose other "
+                          "val.pairs (or synthetic_val subjects / seed)")
+
+
+@functools.lru_cache(maxsize=1)
+def _code_hash() -> str:
+    """Hash of the source of the modules that compute the input descriptors."""
+    import hashlib
+    import importlib
+
+    h = hashlib.sha256()
+    for mod in ("torch_awft.descriptors", "torch_awft.functions", "torch_awft.transform",
+                "torch_awft.layer", "torch_awft.curvature", "torch_awft.precompute",
+                "torch_awft.eigen", "torch_awft.laplacian", "torch_awft.frames"):
+        h.update(Path(importlib.import_module(mod).__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _descriptor_key(sample: Any, cfg: Mapping[str, Any], preset: Any) -> str:
+    """Content key of a cached input descriptor: mesh bytes, preset, precompute parameters
+    and the source of the modules that compute it (so that a code change misses)."""
+    from torch_awft.cache import cache_key
+    from torch_awft.descriptors import preset_config
+
+    params = {
+        "what": "training-input-descriptor", "version": 1, "frames": cfg["frames"],
+        "preset": _plain(dataclasses.asdict(preset)),
+        "precompute": preset_config(preset, cfg["frames"]).to_dict(),
+        "code": _code_hash(),
+    }
+    return cache_key(sample.mesh.vertices, sample.mesh.faces, params)
+
+
 def _window_operators(preset: Any) -> list[tuple[float, float]]:
     return [(float(a), math.radians(t)) for a, t in preset.slots]
 
@@ -378,13 +427,36 @@ def prepare_shapes(
 
     preset = _preset(cfg)
     window = cfg["model"] == "learned_window"
+    cache = resolve_cache(cfg["cache"])
+    dcache = cache / "descriptors" if cache is not None and cfg["descriptor_cache"] else None
     out: dict[int, ShapeData] = {}
-    for i in tqdm(list(indices), desc=desc, unit="shape", disable=not progress, file=sys.stderr):
+    indices = list(indices)
+    t0 = time.perf_counter()
+    for n, i in enumerate(tqdm(indices, desc=desc, unit="shape", disable=not progress,
+                               file=sys.stderr)):
+        if not progress and n and n % 10 == 0:
+            log.info("%s: %d/%d (%.0f s)", desc, n, len(indices), time.perf_counter() - t0)
         s = dataset[i]
         if s.vts is None:
             raise ConfigError(f"{s.name}: no correspondence rows (vts); cannot train on it")
-        bases = s.bases.truncate(preset.k)
-        d, _ = compute_descriptor(s.mesh, preset, frames=cfg["frames"], bases=bases)
+        d = bases = None
+        path = None
+        if dcache is not None:
+            path = dcache / f"{_descriptor_key(s, cfg, preset)}.npy"
+            if path.is_file():
+                try:
+                    d = np.load(path, allow_pickle=False)
+                    if d.shape[0] != s.n_vertices or not np.isfinite(d).all():
+                        d = None
+                except (OSError, ValueError):
+                    d = None
+        if d is None or window:
+            bases = s.bases.truncate(preset.k)
+        if d is None:
+            d, _ = compute_descriptor(s.mesh, preset, frames=cfg["frames"], bases=bases)
+            d = np.asarray(d, np.float32)
+            if path is not None:
+                _atomic_npy(path, d)
         rec = ShapeData(
             name=s.name, n_vertices=s.n_vertices, area=float(s.mesh.area),
             vts=np.asarray(s.vts, np.int64),
@@ -394,6 +466,7 @@ def prepare_shapes(
         if geodesics:
             rec.geodesics = EdgeGeodesics(s.mesh)
         if window:
+            assert bases is not None
             f = _functions(preset, s.mesh, bases, cfg["frames"])
             rec.functions = torch.as_tensor(f, dtype=torch.float32)
             rec.bases = collate_bases([bases], operators=_window_operators(preset),
@@ -575,6 +648,14 @@ def _atomic_text(path: Path, text: str) -> None:
     _atomic(path, lambda tmp: Path(tmp).write_text(text))
 
 
+def _atomic_npy(path: Path, array: np.ndarray) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:  # a file object: np.save would append ".npy" to a name
+            np.save(fh, array, allow_pickle=False)
+
+    _atomic(path, write)
+
+
 def _atomic_torch(path: Path, obj: Any) -> None:
     _atomic(path, lambda tmp: torch.save(obj, tmp))
 
@@ -721,6 +802,7 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
     val_pairs = _index_pairs(val_ds, vc["pairs"], vc["n_pairs"])
     train_idx = sorted({i for p in train_pairs for i in p})
     val_idx = sorted({i for p in val_pairs for i in p})
+    _check_disjoint(cfg, train_ds, train_idx, val_ds, val_idx)
     shapes = prepare_shapes(train_ds, train_idx, cfg, geodesics=True, progress=progress,
                             desc="train shapes")
     val_shapes = prepare_shapes(val_ds, val_idx, cfg, geodesics=False, progress=progress,
@@ -859,8 +941,9 @@ def _step(model, opt, x: ShapeData, y: ShapeData, tc, gen, use_hard: bool, mine:
     if window:
         a, p, n = ex[t.anchor], ey[t.positive], ey[t.negative]
     else:
-        a = model(x.desc[t.anchor])
-        pn = model(y.desc[torch.cat([t.positive, t.negative])])
+        sigma = float(tc["input_noise"])
+        a = model(_noisy(model, x.desc[t.anchor], sigma, gen))
+        pn = model(_noisy(model, y.desc[torch.cat([t.positive, t.negative])], sigma, gen))
         p, n = pn[: t.positive.numel()], pn[t.positive.numel():]
     loss, active = _loss(a, p, n, tc)
     opt.zero_grad(set_to_none=True)
@@ -869,6 +952,20 @@ def _step(model, opt, x: ShapeData, y: ShapeData, tc, gen, use_hard: bool, mine:
         torch.nn.utils.clip_grad_norm_(model.parameters(), float(tc["grad_clip"]))
     opt.step()
     return float(loss.detach()), active
+
+
+def _noisy(head, x: torch.Tensor, sigma: float, gen: torch.Generator) -> torch.Tensor:
+    """``x`` with N(0, sigma²) noise added after the head's log-standardisation (augmentation).
+
+    The noise is applied in the input domain, ``(x + eps)·exp(sigma·scale·ε) − eps``, so that
+    the head itself stays unchanged; with ``log_input=False`` it is ``x + sigma·scale·ε``.
+    """
+    if sigma <= 0:
+        return x
+    e = torch.randn(x.shape, generator=gen, dtype=x.dtype) * (sigma * head.scale)
+    if head.log_input:
+        return (x.clamp_min(0) + head.eps) * torch.exp(e) - head.eps
+    return x + e
 
 
 def _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best) -> dict[str, Any]:

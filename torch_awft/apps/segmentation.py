@@ -679,8 +679,8 @@ def solve_consensus(
             if not queue:
                 np.add(g, pen, out=buf)
                 gam_all = g.max(axis=0) - buf.min(axis=0)
-                b = min(batch_size, n)
-                top = np.argpartition(-gam_all, b - 1)[:b] if b < n else np.arange(n)
+                nb = min(batch_size, n)
+                top = np.argpartition(-gam_all, nb - 1)[:nb] if nb < n else np.arange(n)
                 top = top[np.argsort(-gam_all[top], kind="stable")]
                 if not gam_all[top[0]] > tol:
                     converged = True
