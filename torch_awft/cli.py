@@ -212,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=cmd_train)
 
+    from torch_awft.apps.segmentation import add_segment_arguments, run_segment
+
+    p = sub.add_parser("segment", help="consensus segmentation of meshes (AWFT or baselines)")
+    add_segment_arguments(p)
+    p.set_defaults(func=run_segment)
+
     p = sub.add_parser("demo", help="a small end-to-end run on a built-in shape")
     p.add_argument("--k", type=int, default=30)
     p.set_defaults(func=cmd_demo)

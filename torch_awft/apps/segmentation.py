@@ -1161,7 +1161,7 @@ def render_segmentation(
 def add_segment_arguments(p: Any) -> None:
     """Add the ``segment`` subcommand's arguments to an ``argparse`` parser."""
     p.add_argument("meshes", nargs="+", help="mesh files (any format load_mesh reads)")
-    p.add_argument("-k", "--segments", type=int,
+    p.add_argument("-k", "--k", "--segments", dest="segments", type=int,
                    help="number of segments K (default with --eval: the PSB ByModel rule)")
     p.add_argument("--preset", default="segmentation",
                    help="descriptor preset: segmentation (AWFT, default), hks, wks, gps, wft")
