@@ -19,9 +19,9 @@ head:
   dropout: 0.0
 train:
   split: train                # tr_reg_000 ... tr_reg_079
-  epochs: 20
-  pairs: all_ordered          # 6,320 ordered pairs, a fresh random 120 each epoch
-  pairs_per_epoch: 120
+  epochs: 30
+  pairs: all_ordered          # 6,320 ordered pairs, a fresh random 200 each epoch
+  pairs_per_epoch: 200
   triplets_per_pair: 1024
   radius: 0.05                # x sqrt(area) ~ 6-7 cm: negatives beyond it (edge paths)
   hard: {descriptor: 0.5, symmetric: 0.25}   # the remaining 25% are uniform

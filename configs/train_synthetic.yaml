@@ -1,7 +1,9 @@
 # Train a DescriptorHead on the untrained 80-channel AWFT of SyntheticHumans (no data files).
 #   python training/train.py --config configs/train_synthetic.yaml --out out/train_syn
-# The demo uses this config.  Measured on the 2-core dev machine (shared, 1 torch thread):
-# see the numbers at the end of this file.
+# The demo uses this config.  Measured on the 2-core dev machine (shared with other jobs,
+# 1 torch thread): see MEASURED at the end of this file.
+# The end-to-end variant (AWFT window + head): --model learned_window, with
+# synthetic.resolution: 1 (602 vertices; about 1.5 s per step there, ~20x that at 2,402).
 dataset: synthetic
 synthetic:            # training shapes: 3 subjects x 4 poses, 2,402 vertices each
   n_subjects: 3
@@ -40,3 +42,8 @@ val:
     - [synth_s03_p00, synth_s04_p02]
   n_pairs: null
   normalize: column_l2
+
+# MEASURED (seed 0, 2-core shared CPU, 1 thread): val CMC@1 of the untrained paper-awft80
+# 0.439 -> 0.580 after 8 epochs (CMC@10 0.743 -> 0.922).  Wall time 39 s with the bases and
+# descriptors cached (about 25 s of it training and validation); the first run also computes
+# the bases of the 16 shapes, about 1-2 minutes more.

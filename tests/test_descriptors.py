@@ -72,3 +72,32 @@ def test_errors(shape, bases):
     small = bases["default"].truncate(10)
     with pytest.raises(ConfigError, match="needs 200 eigenpairs"):
         compute_descriptor(shape, "paper-awft", bases=small)
+
+
+def test_isotropic_channels_equal_the_wft(shape, bases):
+    awft, _ = compute_descriptor(shape, "paper-awft", bases=bases["default"])
+    wft, _ = compute_descriptor(shape, "wft", bases=bases["default"])
+    np.testing.assert_allclose(awft[:, 0:5], wft[:, 0:5], atol=1e-12)
+    np.testing.assert_allclose(awft[:, 50:55], wft[:, 5:10], atol=1e-12)
+
+
+def test_theta_and_theta_plus_pi_give_identical_channels(shape):
+    from torch_awft.bases import OperatorConfig, SpectralBases
+    from torch_awft.curvature import principal_curvature
+    from torch_awft.eigen import eigenpairs
+    from torch_awft.frames import face_frames
+    from torch_awft.laplacian import anisotropic_stiffness, lumped_mass
+    from torch_awft.layer import AWFTLayer
+
+    v, f = shape.vertices, shape.faces_oriented
+    pc = principal_curvature(v, f, mode="robust")
+    mass = lumped_mass(v, f)
+    pairs = [eigenpairs(anisotropic_stiffness(v, f, face_frames(v, f, pc, th), 100.0), mass, 40)
+             for th in (np.pi / 4, np.pi / 4 + np.pi)]
+    # two separately computed operators (no canonicalisation): same channels
+    b = SpectralBases(mass, float(mass.sum()), [OperatorConfig(100.0, 0.1), OperatorConfig(100.0, 0.2)],
+                      np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]))
+    fx = torch.as_tensor(shape.vertices[:, :2] ** 2, dtype=torch.float64)
+    out = AWFTLayer(taus=(0.002, 0.05)).double()(fx, b)  # channels τ → operator → function
+    out = out.reshape(shape.n_vertices, 2, 2, 2)
+    np.testing.assert_allclose(out[:, :, 0].numpy(), out[:, :, 1].numpy(), atol=1e-9)

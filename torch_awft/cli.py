@@ -149,20 +149,45 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    import numpy as np
-    import trimesh
+    """Synthetic humans (or FAUST with --data-root): precompute, describe with every baseline
+    and untrained AWFT, train a head for a short while, evaluate, write plots and tables."""
+    from torch_awft.correspondence import run_evaluation
 
-    from torch_awft.mesh import load_mesh
-    from torch_awft.precompute import precompute
+    out = Path(args.out)
+    cache = args.cache or str(out / "cache")
+    methods = ["hks", "wks", "gps", "wft", "bmm", "awft"]
+    quiet = ["--no-progress"] if args.quiet else []
+    if args.data_root:
+        from torch_awft.data import FaustRegistrations
 
-    shape = trimesh.creation.capsule(height=2.0, radius=0.5, count=[24, 24])
-    mesh = load_mesh(shape.vertices, shape.faces, source="<demo capsule>")
+        config = CONFIGS / "train_faust.yaml"
+        ds = FaustRegistrations(args.data_root, split="test", cache=cache)
+        pairs = ds.pairs("80_to_rest")
+        extra = ["--data-root", args.data_root]
+    else:
+        from torch_awft.data import SyntheticHumans
+
+        config = CONFIGS / "train_synthetic.yaml"
+        # held-out subjects 3 and 4 (the head trains on subjects 0-2 of the same generator)
+        ds = SyntheticHumans(n_subjects=5, n_poses=4, seed=0, cache=cache)
+        held = [i for i in range(len(ds)) if ds[i].subject >= 3]
+        pairs = [(i, j) for i in held for j in held if i != j]
+        extra = []
     t = time.perf_counter()
-    bases = precompute(mesh, k=args.k, jobs=1)
-    print(f"demo capsule: N={mesh.n_vertices} vertices, {bases.n_operators} operators, "
-          f"K={bases.k}, {time.perf_counter() - t:.2f} s")
-    for c, ev in zip(bases.configs, bases.evals):
-        print(f"  {c.label:>12}: lambda_2..6 = {np.array2string(ev[1:6], precision=3)}")
+    print(f"[1/2] training a head ({config.name}) -> {out / 'train'}", flush=True)
+    rc = _run_script("train.py", ["--config", str(config), "--out", str(out / "train"),
+                                  "--cache", cache, *extra, *quiet])
+    if rc:
+        return rc
+    best = out / "train" / "best.pt"
+    methods.append(f"awft+head:{best}")
+    print(f"[2/2] evaluating {len(methods)} methods on {len(pairs)} pairs -> {out / 'eval'}",
+          flush=True)
+    results = run_evaluation(ds, pairs, methods, out / "eval", cache=cache,
+                             progress=not args.quiet)
+    print(results.markdown())
+    print(f"demo finished in {time.perf_counter() - t:.0f} s; tables, curves and plots in "
+          f"{out / 'eval'}")
     return 0
 
 
@@ -218,8 +243,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_segment_arguments(p)
     p.set_defaults(func=run_segment)
 
-    p = sub.add_parser("demo", help="a small end-to-end run on a built-in shape")
-    p.add_argument("--k", type=int, default=30)
+    p = sub.add_parser("demo", help="end-to-end correspondence demo on synthetic humans")
+    p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    p.add_argument("--data-root", help="run on FAUST registrations instead (slow: ~30 min)")
+    p.add_argument("--cache", help="bases cache (default OUT/cache)")
     p.set_defaults(func=cmd_demo)
     return parser
 

@@ -215,7 +215,8 @@ def run_evaluation(
         got = describe_samples([samples[i] for i in used], todo, frames=fr, cache=cache,
                                progress=progress)
         for m, d in got.items():
-            name = f"{m}[{fr}]" if (len(frames) > 1 and m in aniso) else m
+            label = m.split(":", 1)[0]  # "awft+head:PATH" is reported as "awft+head"
+            name = f"{label}[{fr}]" if (len(frames) > 1 and m in aniso) else label
             descriptors[name] = d
     t1 = time.perf_counter()
     seq = [samples[i] if i in samples else None for i in range(max(used) + 1)]

@@ -326,6 +326,7 @@ def window_local_maxima(
     min_value: float | None = None,
     reading: Reading = "support",
     chunk_elements: int = _CHUNK_ELEMENTS,
+    operator_cache: dict[str, Any] | None = None,
 ) -> NDArray[np.int64]:
     """Local maxima of a map with each vertex's own translated window as neighbourhood.
 
@@ -351,6 +352,9 @@ def window_local_maxima(
         every vertex's window row is formed, in chunks).
     chunk_elements : int
         Bound on the elements of one block of window rows (memory).
+    operator_cache : dict, optional
+        Reused across calls with the same ``evecs`` and ``edges`` (several τ of one operator):
+        holds ``φ²`` (N, K) and the edge products ``φ_i φ_j`` (E, K) in float64.
 
     Returns
     -------
@@ -392,20 +396,41 @@ def window_local_maxima(
         raise ValueError(f"reading must be 'support' or 'argmax', got {reading!r}")
 
     # Stage 1: exact pre-filter on the 1-ring. g is a PSD kernel, so
-    # |g_ξ(y)| ≤ sqrt(g_ξ(ξ) g_y(y)) ≤ sqrt(D(ξ) max D) =: U(ξ) ≥ max_z |g_ξ(z)|;
-    # a neighbour y with |g_ξ(y)| ≥ level·U(ξ) is certainly in W(ξ).
+    # |g_ξ(z)| ≤ sqrt(g_ξ(ξ) g_z(z)) = sqrt(D(ξ) D(z)), hence
+    # M(ξ) := max_z |g_ξ(z)| ≤ sqrt(D(ξ) max D) =: U(ξ); a neighbour y with
+    # |g_ξ(y)| ≥ level·U(ξ) is certainly in W(ξ) and kills ξ when it ranks higher.
+    # Stage 1b tightens U for the survivors: with H the 10 % of vertices of largest D and
+    # t = max D outside H, M(ξ) ≤ max(sqrt(D(ξ) t), max_{z∈H} |g_ξ(z)|).
     cand = v > lo
     e = np.asarray(edges, dtype=np.int64)
     if e.size:
-        diag = np.einsum("nk,nk->n", phi_g, phi, dtype=np.float64)  # D = g_ξ(ξ) ≥ 0
-        u = np.sqrt(np.maximum(diag, 0.0) * max(float(diag.max()), 0.0))
-        step = max(1, int(chunk_elements) // max(1, phi.shape[1]))
-        for s in range(0, e.shape[0], step):
-            i, j = e[s : s + step, 0], e[s : s + step, 1]
-            gij = np.abs(np.einsum("ek,ek->e", phi_g[i], phi[j], dtype=np.float64))
-            for a, b in ((i, j), (j, i)):  # b certainly in W(a) and b ranks above a → a no max
-                kill = (gij >= level * u[a]) & (rank[b] < rank[a])
+        cache = operator_cache if operator_cache is not None else {}
+        if "phi_sq" not in cache:
+            phi64 = phi.astype(np.float64)
+            cache["phi_sq"] = phi64 * phi64
+            cache["edge_prod"] = phi64[e[:, 0]] * phi64[e[:, 1]]
+        diag = np.maximum(cache["phi_sq"] @ gh, 0.0)  # D = g_ξ(ξ) ≥ 0
+        u = np.sqrt(diag * float(diag.max()))
+        gij = np.abs(cache["edge_prod"] @ gh)  # (E,) g_i(j) = g_j(i)
+
+        def prune(bound: NDArray[np.float64]) -> None:
+            for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
+                kill = (gij >= level * bound[a]) & (rank[b] < rank[a])
                 cand[a[kill]] = False
+
+        prune(u)
+        ids = np.nonzero(cand)[0]
+        if ids.size > 64 and n > 64:
+            hi_set = np.argsort(diag)[-max(1, n // 10) :]
+            t_out = float(np.delete(diag, hi_set).max()) if hi_set.size < n else 0.0
+            phi_h = np.ascontiguousarray(phi[hi_set].T)  # (K, |H|)
+            rows_h = max(1, int(chunk_elements) // max(1, hi_set.size))
+            u2 = u.copy()
+            for s in range(0, ids.size, rows_h):
+                c = ids[s : s + rows_h]
+                mh = np.abs(phi_g[c] @ phi_h).max(axis=1)
+                u2[c] = np.minimum(u[c], np.maximum(np.sqrt(diag[c] * t_out), mh))
+            prune(u2)
     ids = np.nonzero(cand)[0]
     # Stage 2: full window rows of the remaining candidates only.
     keep = np.zeros(ids.size, dtype=bool)
@@ -711,7 +736,14 @@ class SaliencyPipeline:
             self.bases.evals[operator], self.bases.area, tau
         )
 
-    def maxima(self, values: NDArray, operator: int, tau: float, rel: float) -> NDArray[np.int64]:
+    def maxima(
+        self,
+        values: NDArray,
+        operator: int,
+        tau: float,
+        rel: float,
+        cache: dict[str, Any] | None = None,
+    ) -> NDArray[np.int64]:
         """Window local maxima of ``values`` above ``rel`` of its range."""
         lo, hi = float(values.min()), float(values.max())
         phi, gh = self._window(operator, tau)
@@ -723,16 +755,20 @@ class SaliencyPipeline:
             level=self.level,
             min_value=lo + rel * (hi - lo),
             reading=self.reading,
+            operator_cache=cache,
         )
 
     def map_maxima(self) -> list[NDArray[np.int64]]:
         """Per-map window local maxima above ``threshold`` (before per-map NMS), cached."""
         if self._maxima is None:
             t = time.perf_counter()
-            self._maxima = [
-                self.maxima(self.maps[:, i], s.operator, s.tau, self.threshold)
-                for i, s in enumerate(self.specs)
-            ]
+            out: list[Any] = [None] * len(self.specs)
+            for op in sorted({s.operator for s in self.specs}):  # one operator cache at a time
+                cache: dict[str, Any] = {}
+                for i, s in enumerate(self.specs):
+                    if s.operator == op:
+                        out[i] = self.maxima(self.maps[:, i], op, s.tau, self.threshold, cache)
+            self._maxima = out
             self.timings["map_maxima"] = time.perf_counter() - t
         return self._maxima
 
@@ -762,6 +798,7 @@ class SaliencyPipeline:
     ) -> SaliencyResult:
         """Salient points at one setting (``"awft"``: NMS 0.03 D_M, ``"awft2"``: 0.06 D_M)."""
         r = _nms_radius(setting, nms_radius)
+        self.map_maxima()  # cached; timed separately
         t = time.perf_counter()
         s, kept, factors = self.summed(r)
         t1 = time.perf_counter()
