@@ -252,6 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["train"]:  # hand every option to training/train.py untouched
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+        return _run_script("train.py", argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)

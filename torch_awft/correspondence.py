@@ -93,6 +93,9 @@ def _load_head(path: str):
     from torch_awft.heads import DescriptorHead
 
     state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if state.get("model", "head") != "head":
+        raise ValueError(f"{path}: a {state['model']!r} checkpoint; 'awft+head:' needs a head "
+                         "trained on untrained AWFT descriptors (model: head)")
     head = DescriptorHead(**state["head_config"])
     head.load_state_dict(state["head_state"])
     return head.eval()

@@ -1029,6 +1029,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Command-line entry point; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--"]:  # `torch-awft train -- --config ...` passes the separator along
+        argv = argv[1:]
     args = build_parser(prog).parse_args(argv)
     if not log.handlers and not logging.getLogger().handlers:
         h = logging.StreamHandler(sys.stdout)

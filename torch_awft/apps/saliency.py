@@ -354,7 +354,7 @@ def window_local_maxima(
         Bound on the elements of one block of window rows (memory).
     operator_cache : dict, optional
         Reused across calls with the same ``evecs`` and ``edges`` (several τ of one operator):
-        holds ``φ²`` (N, K) and the edge products ``φ_i φ_j`` (E, K) in float64.
+        holds ``φ²`` (N, K) and the edge products ``φ_i φ_j`` (E, K) in the dtype of evecs.
 
     Returns
     -------
@@ -405,13 +405,13 @@ def window_local_maxima(
     e = np.asarray(edges, dtype=np.int64)
     if e.size:
         cache = operator_cache if operator_cache is not None else {}
-        if "phi_sq" not in cache:
-            phi64 = phi.astype(np.float64)
-            cache["phi_sq"] = phi64 * phi64
-            cache["edge_prod"] = phi64[e[:, 0]] * phi64[e[:, 1]]
-        diag = np.maximum(cache["phi_sq"] @ gh, 0.0)  # D = g_ξ(ξ) ≥ 0
+        if "phi_sq" not in cache:  # in the dtype of evecs, like the window rows of stage 2
+            cache["phi_sq"] = phi * phi
+            cache["edge_prod"] = phi[e[:, 0]] * phi[e[:, 1]]
+        ghw = gh.astype(phi.dtype)
+        diag = np.maximum(cache["phi_sq"] @ ghw, 0.0).astype(np.float64)  # D = g_ξ(ξ) ≥ 0
         u = np.sqrt(diag * float(diag.max()))
-        gij = np.abs(cache["edge_prod"] @ gh)  # (E,) g_i(j) = g_j(i)
+        gij = np.abs(cache["edge_prod"] @ ghw).astype(np.float64)  # (E,) g_i(j) = g_j(i)
 
         def prune(bound: NDArray[np.float64]) -> None:
             for a, b in ((e[:, 0], e[:, 1]), (e[:, 1], e[:, 0])):
@@ -1260,7 +1260,7 @@ def render_saliency(
             )
         for setlim, ci, ei in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c, ext, strict=True):
             setlim(ci - ei, ci + ei)
-        ax.set_box_aspect(tuple(ext), zoom=1.35)
+        ax.set_box_aspect(tuple(ext), zoom=1.0)
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
     if title:
