@@ -39,7 +39,7 @@ def fake_bases(n=N, k=K, o=9, seed=0):
     configs = [OperatorConfig(0.0, 0.0)] + [
         OperatorConfig(a, t) for t in (0.0, np.pi / 4, np.pi / 2, 3 * np.pi / 4) for a in (100.0, 300.0)
     ]
-    return SpectralBases(mass, float(mass.sum()), configs, evals, evecs)
+    return SpectralBases(mass, float(mass.sum()), configs[:o], evals, evecs)
 
 
 def flops(batch=1):

@@ -243,6 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_segment_arguments(p)
     p.set_defaults(func=run_segment)
 
+    from torch_awft.apps import saliency
+
+    p = sub.add_parser("saliency", help="salient points (AWFT, WFT or a baseline)")
+    saliency.add_cli_arguments(p)
+    p.set_defaults(func=saliency.cli_command)
+
     p = sub.add_parser("demo", help="end-to-end correspondence demo on synthetic humans")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--data-root", help="run on FAUST registrations instead (slow: ~30 min)")
