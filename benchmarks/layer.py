@@ -36,8 +36,9 @@ def fake_bases(n=N, k=K, o=9, seed=0):
         evecs[i] = q / np.sqrt(mass)[:, None]  # approximately A-orthonormal
     evals = np.sort(rng.uniform(0, 600, (o, k)), axis=1)
     evals[:, 0] = 0
+    thetas = (0.0, np.pi / 4, np.pi / 2, 3 * np.pi / 4)
     configs = [OperatorConfig(0.0, 0.0)] + [
-        OperatorConfig(a, t) for t in (0.0, np.pi / 4, np.pi / 2, 3 * np.pi / 4) for a in (100.0, 300.0)
+        OperatorConfig(a, t) for t in thetas for a in (100.0, 300.0)
     ]
     return SpectralBases(mass, float(mass.sum()), configs[:o], evals, evecs)
 

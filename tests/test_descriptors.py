@@ -95,7 +95,8 @@ def test_theta_and_theta_plus_pi_give_identical_channels(shape):
     pairs = [eigenpairs(anisotropic_stiffness(v, f, face_frames(v, f, pc, th), 100.0), mass, 40)
              for th in (np.pi / 4, np.pi / 4 + np.pi)]
     # two separately computed operators (no canonicalisation): same channels
-    b = SpectralBases(mass, float(mass.sum()), [OperatorConfig(100.0, 0.1), OperatorConfig(100.0, 0.2)],
+    configs = [OperatorConfig(100.0, 0.1), OperatorConfig(100.0, 0.2)]
+    b = SpectralBases(mass, float(mass.sum()), configs,
                       np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]))
     fx = torch.as_tensor(shape.vertices[:, :2] ** 2, dtype=torch.float64)
     out = AWFTLayer(taus=(0.002, 0.05)).double()(fx, b)  # channels τ → operator → function

@@ -35,7 +35,7 @@ def bumpy(subdivisions: int = 2):
 
 def test_sphere_spectrum_converges_with_multiplicities():
     # λ_l = l(l+1)/r², multiplicity 2l+1: l = 0..4 fills 25 eigenpairs
-    exact = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(5)]) / 2.0**2
+    exact = np.concatenate([[d * (d + 1)] * (2 * d + 1) for d in range(5)]) / 2.0**2
     errors = []
     for sub in (3, 4):
         b = precompute(sphere(sub, radius=2.0), alphas=[], thetas=[], k=25)
@@ -43,9 +43,9 @@ def test_sphere_spectrum_converges_with_multiplicities():
         assert abs(ev[0]) < 1e-8
         errors.append(np.abs(ev[1:] - exact[1:]).max() / exact[-1])
         # eigenvalue clusters: gaps inside a multiplet are far smaller than between them
-        for l in range(1, 5):
-            block = ev[l * l:(l + 1) ** 2]
-            assert np.ptp(block) < 0.05 * (exact[(l + 1) ** 2 - 1] - exact[l * l - 1])
+        for d in range(1, 5):  # degree d: eigenpairs d² .. (d+1)² − 1
+            block = ev[d * d:(d + 1) ** 2]
+            assert np.ptp(block) < 0.05 * (exact[(d + 1) ** 2 - 1] - exact[d * d - 1])
     assert errors[1] < errors[0] / 2.5  # discretisation error shrinks (≈ h², here ~4x)
     assert errors[1] < 0.01
 

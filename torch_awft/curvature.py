@@ -147,7 +147,7 @@ def _dsyev_upper(tensors: NDArray) -> tuple[NDArray, NDArray]:
     evals = np.empty((n, 3))
     evecs = np.empty((n, 3, 3))
     dsyev = lapack.dsyev
-    for v in range(n):  # noqa: the sign-parity loop of spec §14.1
+    for v in range(n):  # the one per-vertex loop: sign parity needs dsyev (spec §14.1)
         w, u, info = dsyev(tensors[v], compute_v=1, lower=0)
         if info != 0:
             raise np.linalg.LinAlgError(f"dsyev failed at vertex {v} (info={info})")

@@ -49,9 +49,9 @@ from torch_awft.bases import SpectralBases, canonical_config
 from torch_awft.config import PrecomputeConfig
 from torch_awft.curvature import principal_curvature
 from torch_awft.errors import ConfigError
+from torch_awft.layer import AWFTLayer
 from torch_awft.mesh import Mesh
 from torch_awft.precompute import precompute
-from torch_awft.layer import AWFTLayer
 from torch_awft.transform import normalize_channels
 
 __all__ = [
@@ -124,7 +124,7 @@ PRESETS: dict[str, DescriptorPreset] = {
                          slots=tuple((a, t) for t in (0, 45, 90, 135) for a in (100, 300)),
                          functions=("Constant",), taus=(0.002,), k=50, mode="squared",
                          normalize=False),
-        DescriptorPreset("saliency", slots=tuple((300, 15 * l) for l in range(12)),
+        DescriptorPreset("saliency", slots=tuple((300, 15 * i) for i in range(12)),
                          functions=("logH",), taus=(0.0002, 0.0007, 0.001, 0.0015, 0.0055),
                          normalize=False),
         DescriptorPreset("hks", kind="hks", k=200),

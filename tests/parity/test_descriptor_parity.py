@@ -38,7 +38,7 @@ def test_descriptor_matches_authors(ref, pipeline, preset, key):
     expected = ref["descriptors"][key].astype(np.float64)
     labels = json.loads(str(ref["descriptors"][f"{key}_labels_json"]))
     assert desc.shape == expected.shape and len(names) == len(labels)
-    for name, label in zip(names, labels):  # same channel order as the authors
+    for name, label in zip(names, labels, strict=True):  # same channel order as the authors
         assert f"tau={label['tau']:g}" in name and label["function"] in name
     rel = np.linalg.norm(desc - expected, axis=0) / np.linalg.norm(expected, axis=0)
     assert rel.max() < 1e-4, f"worst channel {rel.argmax()} ({names[rel.argmax()]}): {rel.max()}"
