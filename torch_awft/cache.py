@@ -20,7 +20,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import warnings
 import zipfile
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from torch_awft._atomic import atomic_write
 from torch_awft.bases import OperatorConfig, SpectralBases
 
 __all__ = ["FORMAT_VERSION", "BasesCache", "cache_key"]
@@ -115,24 +115,15 @@ class BasesCache:
 
     def save(self, key: str, bases: SpectralBases, meta: dict[str, Any] | None = None) -> Path:
         """Write the entry atomically; returns its path."""
-        self.root.mkdir(parents=True, exist_ok=True)
         path = self.path(key)
         record = {**(meta or {}), "key": key, "format": FORMAT_VERSION}
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=f".{key[:16]}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(
-                    fh,
-                    mass=np.asarray(bases.mass, np.float64),
-                    evals=np.asarray(bases.evals, np.float64),
-                    evecs=np.asarray(bases.evecs, self.dtype),
-                    configs=np.asarray([tuple(c) for c in bases.configs], np.float64),
-                    meta=np.asarray(json.dumps(record, sort_keys=True, default=str)),
-                )
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path, fsync=True) as fh:
+            np.savez(
+                fh,
+                mass=np.asarray(bases.mass, np.float64),
+                evals=np.asarray(bases.evals, np.float64),
+                evecs=np.asarray(bases.evecs, self.dtype),
+                configs=np.asarray([tuple(c) for c in bases.configs], np.float64),
+                meta=np.asarray(json.dumps(record, sort_keys=True, default=str)),
+            )
         return path

@@ -44,6 +44,25 @@ def _progress(iterable, total: int, desc: str, enabled: bool):
     return tqdm(iterable, total=total, desc=desc, unit="shape", file=sys.stderr)
 
 
+def _each_mesh(args: argparse.Namespace, label: str, work) -> int:
+    """Run ``work(path) -> summary line`` per mesh; a bad mesh is reported, the rest go on."""
+    failed = 0
+    shown = len(args.meshes) > 1 and not args.quiet
+    for path in _progress(args.meshes, len(args.meshes), label, shown):
+        t = time.perf_counter()
+        try:
+            line = work(path)
+        except TorchAWFTError as exc:
+            failed += 1
+            print(f"error: {exc}", file=sys.stderr)
+            continue
+        if not args.quiet:
+            print(f"{path}: {line}, {time.perf_counter() - t:.2f} s")
+    if failed:
+        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_precompute(args: argparse.Namespace) -> int:
     from torch_awft.cache import BasesCache
     from torch_awft.precompute import precompute
@@ -52,23 +71,14 @@ def cmd_precompute(args: argparse.Namespace) -> int:
     cache = BasesCache(args.cache, dtype=cfg.cache_dtype) if args.cache else None
     if cache is None:
         log.warning("no --cache given: results are computed and discarded")
-    failed = 0
-    shown = len(args.meshes) > 1 and not args.quiet
-    for path in _progress(args.meshes, len(args.meshes), "precompute", shown):
-        t = time.perf_counter()
-        try:
-            bases = precompute(path, config=cfg, cache=cache, jobs=args.jobs)
-        except TorchAWFTError as exc:
-            failed += 1
-            print(f"error: {exc}", file=sys.stderr)
-            continue
+
+    def work(path: str) -> str:
+        bases = precompute(path, config=cfg, cache=cache, jobs=args.jobs)
         status = "cached" if "cache_path" in bases.meta else "computed"
-        if not args.quiet:
-            print(f"{path}: {status}, {bases.n_operators} operators x K={bases.k}, "
-                  f"N={bases.n_vertices}, {time.perf_counter() - t:.2f} s")
-    if failed:
-        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
-    return 1 if failed else 0
+        return (f"{status}, {bases.n_operators} operators x K={bases.k}, "
+                f"N={bases.n_vertices}")
+
+    return _each_mesh(args, "precompute", work)
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
@@ -81,32 +91,21 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    failed = 0
-    shown = len(args.meshes) > 1 and not args.quiet
-    for path in _progress(args.meshes, len(args.meshes), "describe", shown):
-        t = time.perf_counter()
-        try:
-            mesh = load_mesh(path)
-            desc, names = compute_descriptor(mesh, args.preset, frames=args.frames,
-                                             cache=args.cache, jobs=args.jobs)
-        except TorchAWFTError as exc:
-            failed += 1
-            print(f"error: {exc}", file=sys.stderr)
-            continue
+    precompute_cfg = preset_config(PRESETS[args.preset], args.frames).to_dict()
+
+    def work(path: str) -> str:
+        desc, names = compute_descriptor(load_mesh(path), args.preset, frames=args.frames,
+                                         cache=args.cache, jobs=args.jobs)
         stem = out / Path(path).stem
         np.save(f"{stem}.npy", desc)
         meta = {
             "mesh": str(path), "preset": args.preset, "frames": args.frames,
-            "shape": list(desc.shape), "channels": names,
-            "precompute": preset_config(PRESETS[args.preset], args.frames).to_dict(),
+            "shape": list(desc.shape), "channels": names, "precompute": precompute_cfg,
         }
         Path(f"{stem}.json").write_text(json.dumps(meta, indent=1))
-        if not args.quiet:
-            print(f"{path}: {desc.shape[0]} x {desc.shape[1]} -> {stem}.npy "
-                  f"({time.perf_counter() - t:.2f} s)")
-    if failed:
-        print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
-    return 1 if failed else 0
+        return f"{desc.shape[0]} x {desc.shape[1]} -> {stem}.npy"
+
+    return _each_mesh(args, "describe", work)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

@@ -68,7 +68,6 @@ import logging
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -82,6 +81,7 @@ import yaml
 if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from torch_awft._atomic import atomic_write  # noqa: E402
 from torch_awft.errors import ConfigError  # noqa: E402
 
 __all__ = ["DEFAULTS", "ShapeData", "TrainResult", "load_training_config", "main", "train"]
@@ -631,33 +631,19 @@ def _val_embeddings(model: torch.nn.Module, shapes: Mapping[int, ShapeData]) -> 
 # ---------------------------------------------------------------------------------------------
 
 
-def _atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def _atomic_text(path: Path, text: str) -> None:
-    _atomic(path, lambda tmp: Path(tmp).write_text(text))
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
 
 
 def _atomic_npy(path: Path, array: np.ndarray) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as fh:  # a file object: np.save would append ".npy" to a name
-            np.save(fh, array, allow_pickle=False)
-
-    _atomic(path, write)
+    with atomic_write(path) as fh:  # a file object: np.save would append ".npy" to a name
+        np.save(fh, array, allow_pickle=False)
 
 
 def _atomic_torch(path: Path, obj: Any) -> None:
-    _atomic(path, lambda tmp: torch.save(obj, tmp))
+    with atomic_write(path) as fh:
+        torch.save(obj, fh)
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

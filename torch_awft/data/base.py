@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
+from torch_awft._atomic import atomic_write
 from torch_awft.bases import SpectralBases
 from torch_awft.cache import BasesCache
 from torch_awft.config import PrecomputeConfig
@@ -99,34 +99,16 @@ def cache_dir(cache: BasesCache | str | os.PathLike | None = None) -> Path:
 
 def atomic_save_npy(path: str | os.PathLike, array: NDArray) -> Path:
     """Write ``array`` to ``path`` (.npy) via a temporary file and :func:`os.replace`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.save(fh, np.asarray(array), allow_pickle=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    with atomic_write(path) as fh:
+        np.save(fh, np.asarray(array), allow_pickle=False)
+    return Path(path)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file and :func:`os.replace`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
 
 
 def read_vts(path: str | os.PathLike, n_vertices: int | None = None) -> NDArray[np.int64]:

@@ -52,7 +52,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -62,6 +61,8 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import dijkstra
+
+from torch_awft._atomic import atomic_write
 
 __all__ = [
     "CACHE_FORMAT",
@@ -304,15 +305,8 @@ class GeodesicCache:
         return rows_p
 
     def _atomic_save(self, path: Path, a: NDArray) -> None:
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=f".{path.name[:24]}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.save(fh, np.ascontiguousarray(a), allow_pickle=False)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_write(path) as fh:
+            np.save(fh, np.ascontiguousarray(a), allow_pickle=False)
 
 
 # --------------------------------------------------------------------------------------------
