@@ -166,7 +166,9 @@ def edge_graph(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
     v, f = _mesh_arrays(vertices, faces)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     e = np.unique(np.sort(e, axis=1), axis=0)
+    e = e[e[:, 0] != e[:, 1]]
     w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    w = np.maximum(w, 1e-300)  # a zero-length edge must stay an edge for csgraph
     n = len(v)
     g = sp.coo_matrix(
         (

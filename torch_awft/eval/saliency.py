@@ -50,6 +50,8 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import dijkstra, maximum_bipartite_matching
 
+from torch_awft.eval.geodesics import edge_graph
+
 __all__ = [
     "DEFAULT_RADII",
     "ErrorCurves",
@@ -82,20 +84,6 @@ Matching = Literal["greedy", "bipartite"]
 # --------------------------------------------------------------------------------------------
 
 
-def _edge_graph(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
-    """Symmetric sparse edge graph weighted by Euclidean edge lengths, ``(N, N)`` csr float64."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    n = v.shape[0]
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    e = e[e[:, 0] != e[:, 1]]
-    w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    w = np.maximum(w, 1e-300)  # a zero-length edge must stay an edge for csgraph
-    g = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), (n, n))
-    return g.tocsr()
-
-
 class MeshGeodesics:
     """Geodesic distances on one mesh, "factor once, query many".
 
@@ -117,7 +105,7 @@ class MeshGeodesics:
         self.faces = np.asarray(faces, dtype=np.int64)
         self.method = method
         self.n_vertices = int(self.vertices.shape[0])
-        self.graph = _edge_graph(self.vertices, self.faces)
+        self.graph = edge_graph(self.vertices, self.faces)
         self._heat: Any = None
         self._diameter: float | None = None
 

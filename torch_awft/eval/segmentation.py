@@ -75,6 +75,8 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from torch_awft.eval.geodesics import edge_graph
+
 __all__ = [
     "METRIC_KEYS",
     "PSB_BY_CATEGORY",
@@ -328,18 +330,6 @@ def consistency_errors(
 # --------------------------------------------------------------------------------------------
 # Cut discrepancy
 # --------------------------------------------------------------------------------------------
-
-
-def edge_graph(vertices: ArrayLike, faces: ArrayLike) -> sp.csr_matrix:
-    """Symmetric ``(N, N)`` csr graph of the mesh edges weighted by their Euclidean length."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    n = v.shape[0]
-    g = sp.coo_matrix((length, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    return (g + g.T).tocsr()
 
 
 class _EdgeFaces(NamedTuple):
