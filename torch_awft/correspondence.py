@@ -17,7 +17,9 @@ Methods
 
 from __future__ import annotations
 
+import json
 import logging
+import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -199,8 +201,6 @@ def run_evaluation(
     Writes ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md`` and PNG figures to
     ``out``; returns the :class:`~torch_awft.eval.report.EvaluationResults`.
     """
-    import time
-
     from torch_awft.eval.report import evaluate_methods
 
     out = Path(out)
@@ -234,7 +234,7 @@ def run_evaluation(
         save_report_figures(results, out)
     timing = {"describe_s": round(t1 - t0, 2), "evaluate_s": round(t2 - t1, 2),
               "n_pairs": len(pairs), "n_shapes": len(used), "methods": list(descriptors)}
-    (out / "timing.json").write_text(__import__("json").dumps(timing, indent=1))
+    (out / "timing.json").write_text(json.dumps(timing, indent=1))
     log.info("described %d shapes in %.1f s, evaluated %d pairs in %.1f s",
              len(used), t1 - t0, len(pairs), t2 - t1)
     return results
