@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import logging
 import math
@@ -548,6 +549,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def interleave_categories(tasks: list[tuple[str, int]]) -> list[tuple[str, int]]:
+    """Round-robin over categories, so an interrupted run stays balanced across them."""
+    by_category: dict[str, list[tuple[str, int]]] = {}
+    for task in tasks:
+        by_category.setdefault(task[0], []).append(task)
+    rounds = itertools.zip_longest(*by_category.values())
+    return [task for round_ in rounds for task in round_ if task is not None]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
@@ -595,7 +605,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             skip.setdefault(int(r["model"]), set()).add(r["feature"])
     settings.update(skip=skip, png_models=png_models)
     wanted_feats = set(features) | ({"human"} if args.human else set())
-    tasks = [t for t in tasks if not wanted_feats <= skip.get(t[1], set())]
+    tasks = interleave_categories([t for t in tasks if not wanted_feats <= skip.get(t[1], set())])
     with atomic_write(out / "settings.json", "w") as fh:
         json.dump({k: v for k, v in settings.items() if k not in ("skip", "png_models")}, fh,
                   indent=1)

@@ -538,7 +538,7 @@ def test_psb_human_segmentations_are_consistent(data_root):
     assert hb["fidelity"] > 0.8 and hb["goodness"] > 0.8
 
 
-def test_benchmark_tables(tmp_path):
+def _benchmark_module():
     import importlib.util
     from pathlib import Path
 
@@ -546,6 +546,11 @@ def test_benchmark_tables(tmp_path):
     spec = importlib.util.spec_from_file_location("segmentation_psb", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_tables(tmp_path):
+    mod = _benchmark_module()
     rows = []
     for cat, model in (("ant", 81), ("ant", 82), ("hand", 181)):
         for feat, fid in (("gps", 0.5), ("awft", 0.7)):
@@ -557,3 +562,13 @@ def test_benchmark_tables(tmp_path):
     assert "| ant | 0.50 / 0.90 | 0.70 / 0.90 |" in text
     assert "| **mean** | 0.50 / 0.90 | 0.70 / 0.90 |" in text
     assert (tmp_path / "table.md").read_text() == text
+
+
+def test_benchmark_interleaves_categories():
+    mod = _benchmark_module()
+    tasks = [("ant", 1), ("ant", 2), ("ant", 3), ("fish", 9), ("hand", 4), ("hand", 5)]
+    order = mod.interleave_categories(tasks)
+    assert sorted(order) == sorted(tasks)
+    # Any prefix of the order covers the categories as evenly as the counts allow.
+    assert [c for c, _ in order[:3]] == ["ant", "fish", "hand"]
+    assert order[3:] == [("ant", 2), ("hand", 5), ("ant", 3)]
