@@ -7,6 +7,7 @@ non-zero exit status; with many meshes, a bad one is reported and the others go 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 import time
@@ -59,24 +60,6 @@ def _scheduler(args: argparse.Namespace, n_shapes: int, have_cache: bool) -> str
     if choice in ("none", "local") or "://" in choice:
         return choice
     raise ConfigError(f"--scheduler must be auto, none, local or tcp://HOST:PORT, got {choice!r}")
-
-
-def _open_client(mode: str, workers: int | None):
-    """``(client, closer)`` for a 'local' cluster or a scheduler address."""
-    from torch_awft.collection import local_client
-
-    if mode == "local":
-        client, cluster = local_client(workers)
-
-        def close() -> None:
-            client.close()
-            cluster.close()
-
-        return client, close
-    from distributed import Client
-
-    client = Client(mode)
-    return client, client.close
 
 
 def _collection(args, items, cfg, cache, client, given: dict[str, str] | None = None,
@@ -164,12 +147,11 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
         if cache is None:
             raise ConfigError(f"--scheduler {mode} needs --cache (workers write the entries)")
-        client, close = _open_client(mode, args.workers)
-        try:
+        from torch_awft.collection import connect
+
+        with connect(mode, args.workers) as client:
             given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
             report = _collection(args, args.meshes, cfg, cache, client, given)
-        finally:
-            close()
         if not args.quiet:
             print(f"{report.summary()}; manifest {report.manifest}")
         if report.failed:
@@ -248,7 +230,10 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
             raise ConfigError(f"--scheduler {mode} needs --cache on a folder the workers share")
         tmp = tempfile.TemporaryDirectory(prefix="awft-bases-")
     cache = BasesCache(args.cache or tmp.name, dtype=cfg.cache_dtype)
-    client, close = _open_client(mode, args.workers)
+    from torch_awft.collection import connect
+
+    stack = contextlib.ExitStack()
+    client = stack.enter_context(connect(mode, args.workers))
     failed = 0
     try:
         given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
@@ -279,7 +264,7 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
             if not args.quiet:
                 print(f"{path}: {line}")
     finally:
-        close()
+        stack.close()
         if tmp is not None:
             tmp.cleanup()
     if failed:
@@ -330,8 +315,9 @@ def _evaluate_bases(args, mode: str, ds, used: list[int], methods: list[str],
                           "the workers write)")
     meshes = [ds[i].mesh for i in used]
     modes = frames if any(m.startswith("awft") for m in methods) else frames[:1]
-    client, close = _open_client(mode, args.workers)
-    try:
+    from torch_awft.collection import connect
+
+    with connect(mode, args.workers) as client:
         for fr in modes:
             cfg = preset_config("paper-awft", fr)
             report = _collection(args, meshes, cfg, BasesCache(args.cache, cfg.cache_dtype),
@@ -341,8 +327,6 @@ def _evaluate_bases(args, mode: str, ds, used: list[int], methods: list[str],
             if report.failed:
                 raise ConfigError(f"{len(report.failed)} shapes failed to precompute: "
                                   f"{report.errors}")
-    finally:
-        close()
 
 
 def _run_script(name: str, argv: list[str]) -> int:

@@ -44,6 +44,7 @@ included, is scheduled again.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -51,7 +52,7 @@ import os
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -381,19 +382,29 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-def _connect(client: Any, n_workers: int | None):
-    """``(client or None for in-process, cluster we own or None, client we own or None)``."""
+@contextlib.contextmanager
+def connect(client: Any = "local", n_workers: int | None = None) -> Iterator[Any]:
+    """Yield the Dask client that ``client`` names, closing whatever this opened.
+
+    ``client`` is ``"serial"`` (yields ``None``: run in-process), ``"local"`` or ``None``
+    (a :func:`local_client` of ``n_workers`` processes), a scheduler address such as
+    ``"tcp://host:8786"``, or an existing ``distributed.Client`` (yielded as is, left open).
+    """
     if client == "serial":
-        return None, None, None
+        yield None
+        return
     if client is None or client == "local":
         c, cluster = local_client(n_workers)
-        return c, cluster, c
+        with cluster, c:
+            yield c
+        return
     if isinstance(client, str):
         from distributed import Client
 
-        c = Client(client)
-        return c, None, c
-    return client, None, None
+        with Client(client) as c:
+            yield c
+        return
+    yield client
 
 
 # --------------------------------------------------------------------------- driver
@@ -527,26 +538,19 @@ def precompute_collection(
     log.info("%d shapes: %d from the manifest, %d to schedule", len(named),
              len(named) - len(todo), len(todo))
 
-    dask_client, own_cluster, own_client = _connect(client, n_workers) if todo else (
-        None, None, None)
-    if client == "serial" or not todo:
-        n_threads = 1
-    else:
-        n_threads = max(1, sum(dask_client.nthreads().values()))
-    try:
-        if todo and dask_client is None:
-            _run_serial(todo, settings, finish)
-        elif todo:
-            _run_dask(dask_client, todo, settings, finish, retries,
-                      max_in_flight or 2 * n_threads + 1)
-    finally:
-        book.flush(force=True)
-        if bar is not None:
-            bar.close()
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+    with contextlib.ExitStack() as stack:
+        dask_client = stack.enter_context(connect(client, n_workers)) if todo else None
+        n_threads = 1 if dask_client is None else max(1, sum(dask_client.nthreads().values()))
+        try:
+            if todo and dask_client is None:
+                _run_serial(todo, settings, finish)
+            elif todo:
+                _run_dask(dask_client, todo, settings, finish, retries,
+                          max_in_flight or 2 * n_threads + 1)
+        finally:
+            book.flush(force=True)
+            if bar is not None:
+                bar.close()
     ordered = [records[name] for name, _ in named if name in records]
     report = CollectionReport(ordered, time.perf_counter() - t_start, n_threads,
                               manifest_path, cache.root)
