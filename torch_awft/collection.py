@@ -55,7 +55,7 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -586,12 +586,24 @@ def _run_serial(todo, settings: _Settings, finish) -> None:
         finish(_record(name, stat, summary, result, time.perf_counter() - t0))
 
 
+class _InFlight(NamedTuple):
+    """A shape awaiting its summary or assembly future in :func:`_run_dask`."""
+
+    stage: str  # "summary" or "assemble"
+    name: str
+    stat: dict[str, int] | None
+    t0: float
+    summary: dict[str, Any] | None
+    future: Any
+    prepared: Any  # the prepare future, which the operator tasks take; None once submitted
+
+
 def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: int) -> None:
     """Drive the per-(shape, operator) tasks with a bounded number of shapes in flight."""
     from distributed import as_completed
 
     queue = list(reversed(todo))
-    pending: dict[str, tuple] = {}  # future key -> (stage, name, stat, t0, summary, future)
+    pending: dict[str, _InFlight] = {}  # by the key of the future awaited
     done_keys = as_completed()
     n_ops = len(settings.configs)
     tok = f"{settings.token()}-{uuid.uuid4().hex[:8]}"  # content + run id (module docstring)
@@ -603,7 +615,8 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                              retries=retries, priority=_PRIORITY["prepare"])
         summ = client.submit(_summary, prep, key=f"awft-summary-{base}", retries=retries,
                              priority=_PRIORITY["summary"])
-        pending[summ.key] = ("summary", name, stat, time.perf_counter(), None, summ, prep)
+        pending[summ.key] = _InFlight("summary", name, stat, time.perf_counter(), None, summ,
+                                      prep)
         done_keys.add(summ)
 
     def fail(name: str, stat, t0: float, exc: BaseException | None, summary=None) -> None:
@@ -615,7 +628,10 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
         while queue and len(pending) < window:
             launch()
         for fut in done_keys:
-            stage, name, stat, t0, summary, _, prep = pending.pop(fut.key)
+            entry = pending.pop(fut.key)
+            stage, name, stat, t0, summary, prep = (entry.stage, entry.name, entry.stat,
+                                                     entry.t0, entry.summary, entry.prepared)
+            del entry
             if fut.status != "finished":
                 fail(name, stat, t0, fut.exception() if fut.status == "error" else None,
                      summary)
@@ -632,7 +648,8 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                     asm = client.submit(_assemble, fut, settings, *pairs,
                                         key=f"awft-assemble-{_token(name, tok)}",
                                         retries=retries, priority=_PRIORITY["assemble"])
-                    pending[asm.key] = ("assemble", name, stat, t0, summary, asm, None)
+                    pending[asm.key] = _InFlight("assemble", name, stat, t0, summary, asm,
+                                                 None)
                     done_keys.add(asm)
                     del pairs, asm
             else:
@@ -642,7 +659,7 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                 launch()
     except BaseException:
         # Ctrl-C or a driver error: stop the work; finished entries are complete on disk
-        futures = [entry[5] for entry in pending.values()]
+        futures = [entry.future for entry in pending.values()]
         if futures:
             client.cancel(futures, force=True)
         raise
