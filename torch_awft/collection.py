@@ -57,10 +57,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import numpy as np
-
 from torch_awft._atomic import atomic_write
-from torch_awft.bases import OperatorConfig, SpectralBases
+from torch_awft.bases import OperatorConfig
 from torch_awft.cache import BasesCache, cache_key
 from torch_awft.config import PrecomputeConfig
 from torch_awft.errors import ConfigError, TorchAWFTError
@@ -202,17 +200,14 @@ def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, An
               "seconds_eigen": seconds_eigen}
     if errors:
         return result
-    mass = summary["mass"]
-    evals = np.stack([p["evals"] for p in pairs])
-    evecs = np.stack([p["evecs"] for p in pairs])
-    meta = {
-        "source": summary.get("source"), "key": summary["key"], **settings.key_params(),
-        "k": settings.k, "eigen_method": settings.eigen_method,
-        "seconds_operators": round(summary["seconds_prepare"], 4),
-        "seconds_eigen": round(seconds_eigen, 4), "scheduler": "collection",
-    }
-    bases = SpectralBases(mass, float(mass.sum()), list(settings.configs), evals, evecs, meta)
-    path = settings.cache().save(summary["key"], bases, meta)
+    from torch_awft.precompute import assemble_bases
+
+    bases = assemble_bases(summary["mass"], settings.configs,
+                           [(p["evals"], p["evecs"]) for p in pairs], summary.get("source"),
+                           summary["key"], settings.key_params(), settings.k,
+                           settings.eigen_method, summary["seconds_prepare"], seconds_eigen,
+                           scheduler="collection")
+    path = settings.cache().save(summary["key"], bases, bases.meta)
     result.update(status="done", cache_path=str(path), seconds_assemble=time.perf_counter() - t0)
     return result
 

@@ -94,6 +94,39 @@ def stiffness_matrices(
     return out
 
 
+def assemble_bases(
+    mass: np.ndarray,
+    configs: Sequence[OperatorConfig],
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+    source: str | None,
+    key: str,
+    params: dict[str, Any],
+    k: int,
+    eigen_method: str,
+    seconds_operators: float,
+    seconds_eigen: float,
+    **extra_meta: Any,
+) -> SpectralBases:
+    """Stack per-operator ``(evals (K,), evecs (N, K))`` into bases with the cache's meta.
+
+    The one place the entry's metadata is written, so the in-process and the collection
+    paths store the same keys.
+    """
+    meta = {
+        "source": source,
+        "key": key,
+        **params,
+        "k": k,
+        "eigen_method": eigen_method,
+        "seconds_operators": round(seconds_operators, 4),
+        "seconds_eigen": round(seconds_eigen, 4),
+        **extra_meta,
+    }
+    evals = np.stack([p[0] for p in pairs])
+    evecs = np.stack([p[1] for p in pairs])
+    return SpectralBases(mass, float(mass.sum()), list(configs), evals, evecs, meta)
+
+
 def precompute(
     mesh: MeshLike,
     alphas: Iterable[float] = (100.0, 300.0),
@@ -160,22 +193,11 @@ def precompute(
         sources=[f"{m.source} [{c.label}]" for c in configs],
     )
     t2 = time.perf_counter()
-    evals = np.stack([p[0] for p in pairs])
-    evecs = np.stack([p[1] for p in pairs])
-    meta = {
-        "source": m.source,
-        "key": key,
-        **params,
-        "k": k,
-        "eigen_method": eigen_method,
-        "seconds_operators": round(t1 - t0, 4),
-        "seconds_eigen": round(t2 - t1, 4),
-    }
-    bases = SpectralBases(mass, float(mass.sum()), configs, evals, evecs, meta)
+    bases = assemble_bases(mass, configs, pairs, m.source, key, params, k, eigen_method,
+                           t1 - t0, t2 - t1)
     log.info("%s: %d operators, K=%d in %.2f s", m.source, len(configs), k, t2 - t0)
     if cache is not None:
-        cache.save(key, bases, meta)
-        bases = SpectralBases(
-            mass, bases.area, configs, evals, evecs.astype(cache.dtype, copy=False), meta
-        )
+        cache.save(key, bases, bases.meta)
+        bases = SpectralBases(mass, bases.area, bases.configs, bases.evals,
+                              bases.evecs.astype(cache.dtype, copy=False), bases.meta)
     return bases
