@@ -397,3 +397,14 @@ def test_run_evaluation_map_pipelines(tmp_path):
     assert set(timing["map_s_per_pair"]) == {"hks+fmap", "hks+fmap+zoomout"}
     assert timing["fmap_settings"]["zoomout_to"] == 60
     assert "hks+fmap+zoomout" in (tmp_path / "rep" / "summary.md").read_text()
+    # With an orientation pipeline beside it, the plain fmap shares the shapes' operators
+    # (orientation ones included) and must give the same maps.
+    both = run_evaluation(ds, [(0, 1), (1, 0)], ["hks"], tmp_path / "rep2",
+                          cache=tmp_path / "c", progress=False, plots=False,
+                          pipeline="fmap,fmap+orient",
+                          fmap_settings=FmapSettings(k=20, zoomout_to=60, zoomout_step=10))
+    assert both.methods == ["hks+fmap", "hks+fmap+orient"]
+    s2 = both.summary()
+    for key in ("mean_error", "flip_rate"):
+        assert s2["hks+fmap"][key] == s["hks+fmap"][key]
+    assert 0 <= s2["hks+fmap+orient"]["mean_error"] < 1

@@ -353,16 +353,19 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
     """``({label: callable(Pair) -> (n_x,) map}, {label: [seconds]})`` for the map pipelines.
 
     Per-shape spectral quantities (projected descriptors, commutativity and orientation
-    operators) are computed once per (descriptor, shape) and reused by every pair.
+    operators) are computed once per (descriptor, shape) and reused by every pair and every
+    pipeline: the pipelines without the orientation term give it weight 0, which ignores the
+    orientation operators.
     """
     from torch_awft import fmaps
 
     settings = settings or fmaps.FmapSettings()
     kmax = max(settings.k, settings.zoomout_to)
-    shapes: dict[tuple[str, str, bool], Any] = {}
+    orient_any = any("orient" in p.split("+")[1:] for p in pipes)
+    shapes: dict[tuple[str, str], Any] = {}
 
-    def shape(desc_name: str, name: str, orient: bool):
-        key = (desc_name, name, orient)
+    def shape(desc_name: str, name: str):
+        key = (desc_name, name)
         if key not in shapes:
             b = bases[name]
             if b.k < kmax:
@@ -371,7 +374,7 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
             shapes[key] = fmaps.spectral_shape(
                 descriptors[desc_name][name], b.evecs[0][:, :kmax], b.evals[0][:kmax], b.mass,
                 k=settings.k, commutativity=settings.weights.commutativity > 0,
-                orientation=orient, vertices=m.vertices, faces=m.faces_oriented)
+                orientation=orient_any, vertices=m.vertices, faces=m.faces_oriented)
         return shapes[key]
 
     maps: dict[str, Any] = {}
@@ -424,9 +427,9 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
             if desc_name.split("[", 1)[0] not in method_labels:
                 continue
 
-            def fmap_fn(pair, desc_name=desc_name, orient=orient, weights=weights, zoom=zoom):
+            def fmap_fn(pair, desc_name=desc_name, weights=weights, zoom=zoom):
                 return fmaps.match_shapes(
-                    shape(desc_name, pair.x, orient), shape(desc_name, pair.y, orient),
+                    shape(desc_name, pair.x), shape(desc_name, pair.y),
                     weights=weights, zoomout_to=zoom, zoomout_step=settings.zoomout_step,
                     method=settings.method)
 
