@@ -517,6 +517,21 @@ def test_run_segment_command(tmp_path, monkeypatch, capsys):
     assert metrics["k"] == 2 and metrics["ri"] < 0.05
     assert (tmp_path / "o" / "caps.seg").is_file() and (tmp_path / "o" / "caps.png").is_file()
     assert read_seg(tmp_path / "o" / "caps.seg", len(f)).max() == 1
+    with np.load(tmp_path / "o" / "caps.npz") as npz:
+        timings = json.loads(str(npz["timings"]))
+    assert {"descriptor", "ensemble", "coassociation", "solver"} <= set(timings)
+    assert not list((tmp_path / "o").glob(".*.tmp"))  # atomic writes leave no temporaries
+    # A render that fails mid-write leaves neither a partial PNG nor a temporary behind.
+    from torch_awft.apps import segmentation as seg_app
+
+    def broken_savefig(self, fh, **kw):
+        fh.write(b"partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("matplotlib.figure.Figure.savefig", broken_savefig)
+    with pytest.raises(KeyboardInterrupt):
+        seg_app.render_segmentation(v, f, np.zeros(len(f), int), tmp_path / "r" / "x.png")
+    assert list((tmp_path / "r").iterdir()) == []
     bad = p.parse_args([str(tmp_path / "missing.off"), "-k", "2", "--out", str(tmp_path)])
     assert run_segment(bad) == 1
 

@@ -28,17 +28,20 @@ _FILE_MODE = 0o666 & ~_umask()
 
 @contextmanager
 def atomic_write(
-    path: str | os.PathLike, mode: str = "wb", *, fsync: bool = False
+    path: str | os.PathLike, mode: str = "wb", *, fsync: bool = False,
+    newline: str | None = None, encoding: str | None = None,
 ) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; on success move it onto ``path``.
 
     On any exception (Ctrl-C included) the temporary file is removed and ``path`` is untouched.
+    ``newline`` and ``encoding`` are :func:`open`'s, for text modes (``newline=""`` for csv).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:40]}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, mode) as fh:
+        text_kw = {} if "b" in mode else {"newline": newline, "encoding": encoding}
+        with os.fdopen(fd, mode, **text_kw) as fh:
             yield fh
             fh.flush()
             if fsync:

@@ -66,6 +66,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from torch_awft._atomic import atomic_write
 from torch_awft.bases import SpectralBases
 from torch_awft.curvature import principal_curvature
 from torch_awft.eval.saliency import MeshGeodesics
@@ -1267,8 +1268,8 @@ def render_saliency(
         fig.suptitle(title, fontsize=9)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92 if title else 1, wspace=0)
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, format="png")
+    with atomic_write(out) as fh:
+        fig.savefig(fh, format="png")
     return out
 
 
@@ -1329,8 +1330,10 @@ def cli_command(args: argparse.Namespace) -> int:
                 final_threshold=args.final_threshold,
             )
         stem = Path(path).stem
-        np.savetxt(out / f"{stem}_points.txt", res.points, fmt="%d")
-        np.save(out / f"{stem}_saliency.npy", res.saliency)
+        with atomic_write(out / f"{stem}_points.txt") as fh:
+            np.savetxt(fh, res.points, fmt="%d")
+        with atomic_write(out / f"{stem}_saliency.npy") as fh:
+            np.save(fh, res.saliency)
         if args.render:
             render_saliency(
                 m.vertices,

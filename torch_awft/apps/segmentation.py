@@ -87,6 +87,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.blas import dger
 from scipy.sparse.csgraph import connected_components
 
+from torch_awft._atomic import atomic_write
+
 __all__ = [
     "CONFIDENCES",
     "CONNECTIVITIES",
@@ -1159,8 +1161,8 @@ def render_segmentation(
     if title:
         ax.set_title(title)
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, bbox_inches="tight")
+    with atomic_write(out) as fh:
+        fig.savefig(fh, bbox_inches="tight", format="png")
     return out
 
 
@@ -1196,9 +1198,10 @@ def add_segment_arguments(p: Any) -> None:
 def run_segment(args: Any) -> int:
     """Body of ``torch-awft segment``: segment meshes, write labels, optionally score them.
 
-    Writes per mesh ``<out>/<stem>.seg`` (face labels, one per line, PSB format) and
-    ``<out>/<stem>.npz`` (``labels``, ``face_labels``, ``confidence``, ``soft``, ``objective``,
-    ``params`` as JSON); with ``--png`` a render; with ``--eval`` prints the metrics of
+    Writes per mesh, each file atomically, ``<out>/<stem>.seg`` (face labels, one per line,
+    PSB format) and ``<out>/<stem>.npz`` (``labels``, ``face_labels``, ``confidence``,
+    ``soft``, ``objective``, and as JSON ``params`` and ``timings``, seconds per stage); with
+    ``--png`` a render; with ``--eval`` prints the metrics of
     :func:`torch_awft.eval.segmentation.evaluate_segmentation` as one JSON line. Returns 0, or
     1 when some mesh failed (each failure is printed as one line).
     """
@@ -1236,20 +1239,24 @@ def run_segment(args: Any) -> int:
             print(f"error: {path}: {exc}", file=sys.stderr)
             continue
         stem = Path(path).stem
-        np.savetxt(out / f"{stem}.seg", res.face_labels, fmt="%d")
-        np.savez_compressed(
-            out / f"{stem}.npz", labels=res.labels, face_labels=res.face_labels,
-            confidence=res.confidence, soft=res.soft.astype(np.float32),
-            objective=res.objective, params=json.dumps(res.params, default=str),
-        )
+        with atomic_write(out / f"{stem}.seg") as fh:
+            np.savetxt(fh, res.face_labels, fmt="%d")
+        with atomic_write(out / f"{stem}.npz") as fh:
+            np.savez_compressed(
+                fh, labels=res.labels, face_labels=res.face_labels,
+                confidence=res.confidence, soft=res.soft.astype(np.float32),
+                objective=res.objective, params=json.dumps(res.params, default=str),
+                timings=json.dumps(res.timings),
+            )
         if args.png:
             render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
                                 out / f"{stem}.png", title=f"{stem}: {args.preset}, K={k}")
         t = sum(res.timings.values())
+        stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
         if not getattr(args, "quiet", False):
             print(f"{path}: {res.n_segments} segments (K={k}), {res.n_atoms} atoms, "
                   f"{res.n_iter} iterations{' (converged)' if res.converged else ''}, "
-                  f"{t:.1f} s -> {out / (stem + '.seg')}")
+                  f"{t:.1f} s ({stages}) -> {out / (stem + '.seg')}")
         if humans:
             ev = evaluate_segmentation(mesh.vertices, mesh.faces, res.face_labels, humans,
                                        pred_vertex_labels=res.labels)

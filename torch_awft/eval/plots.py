@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from torch_awft._atomic import atomic_write
+
 __all__ = ["plot_cmc", "plot_cqc", "plot_matching", "plot_roc", "save_report_figures"]
 
 Curves = Mapping[str, Mapping[str, tuple[Any, Any]]]
@@ -147,8 +149,8 @@ def plot_matching(
         fig.suptitle(title)
     if path is not None:
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(p, dpi=dpi)
+        with atomic_write(p) as fh:
+            fig.savefig(fh, dpi=dpi, format=p.suffix.lstrip(".") or "png")
     return fig
 
 

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from torch_awft._atomic import atomic_write
 from torch_awft.eval.geodesics import as_geodesic
 from torch_awft.eval.matching import (
     CQC_THRESHOLDS,
@@ -618,7 +619,7 @@ class EvaluationResults:
         """Every curve of every record, long format ``method, pair, curve, x, y``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["method", "pair", "curve", "x", "y"])
             for r in self.records:
@@ -633,7 +634,7 @@ class EvaluationResults:
         """One row per (method, pair): shapes, groups, every metric of :data:`METRIC_NAMES`."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["method", "pair", "x", "y", "groups", *METRIC_NAMES])
             for r in self.records:
@@ -656,7 +657,7 @@ class EvaluationResults:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         groups = [None, *self.groups] if groups is None else list(groups)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["group", "method", "pairs", *METRIC_NAMES])
             for g in groups:
@@ -723,7 +724,8 @@ class EvaluationResults:
         """Write :meth:`markdown` to ``path``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.markdown(**kw) + "\n", encoding="utf-8")
+        with atomic_write(path, "w", encoding="utf-8") as fh:
+            fh.write(self.markdown(**kw) + "\n")
         return path
 
     def write(self, out_dir: str | os.PathLike, prefix: str = "") -> dict[str, Path]:
