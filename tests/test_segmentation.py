@@ -463,7 +463,7 @@ def test_segment_mesh_uses_the_descriptor_contract(monkeypatch):
     v, f = capsule()
     calls = {}
 
-    def compute_descriptor(mesh, preset, *, frames="aligned", cache=None):
+    def compute_descriptor(mesh, preset, *, frames="aligned", cache=None, jobs=1):
         calls.update(preset=preset, frames=frames, cache=cache)
         z = mesh.vertices[:, 2]
         return np.c_[np.tanh(z / 0.15) + 1.0, np.zeros_like(z)], ["a", "b"]
@@ -501,7 +501,7 @@ def test_run_segment_command(tmp_path, monkeypatch, capsys):
     seg_path = tmp_path / "caps_0.seg"
     np.savetxt(seg_path, (v[f].mean(axis=1)[:, 2] > 0).astype(int), fmt="%d")
 
-    def compute_descriptor(mesh, preset, *, frames="aligned", cache=None):
+    def compute_descriptor(mesh, preset, *, frames="aligned", cache=None, jobs=1):
         return np.tanh(mesh.vertices[:, 2:] / 0.15), ["z"]
 
     fake = types.ModuleType("torch_awft.descriptors")
@@ -587,3 +587,17 @@ def test_benchmark_interleaves_categories():
     # Any prefix of the order covers the categories as evenly as the counts allow.
     assert [c for c, _ in order[:3]] == ["ant", "fish", "hand"]
     assert order[3:] == [("ant", 2), ("hand", 5), ("ant", 3)]
+
+
+def test_ensemble_runs_do_not_depend_on_jobs():
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(c, 0.3, size=(60, 4)) for c in (0.0, 2.0, 4.0)])
+    seed = np.random.SeedSequence(11)
+    with threadpool_limits(1):
+        serial = KMeansEnsemble(n_runs=7)(x, 3, seed)
+    parallel = KMeansEnsemble(n_runs=7, jobs=2)(x, 3, seed)
+    assert serial.shape == (7, 180) and np.array_equal(serial, parallel)
+    with pytest.raises(ValueError, match="jobs"):
+        KMeansEnsemble(jobs=0)

@@ -331,6 +331,9 @@ class KMeansEnsemble:
     max_iter : Lloyd iterations per run (default 100); one restart per run
     backend : ``"numpy"`` (the vectorised :func:`kmeans`, default) or ``"scipy"``
         (``scipy.cluster.vq.kmeans2(minit="++")``, which always runs ``max_iter`` iterations)
+    jobs : worker processes sharing the runs (one BLAS thread each; default 1, in-process).
+        Run ``t`` depends only on its own seed, so the labels do not depend on ``jobs``
+        (bit-identical when this process also runs on one BLAS thread).
     """
 
     n_runs: int = 100
@@ -338,6 +341,7 @@ class KMeansEnsemble:
     k_factors: tuple[float, float] = (1.0, 2.0)
     max_iter: int = 100
     backend: str = "numpy"
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         if self.n_runs < 1:
@@ -348,6 +352,8 @@ class KMeansEnsemble:
         if not 0 < lo <= hi:
             raise ValueError(f"k_factors must satisfy 0 < lo <= hi, got {self.k_factors}")
         _choice("backend", self.backend, ("numpy", "scipy"))
+        if self.jobs < 1:
+            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
 
     def describe(self) -> dict[str, Any]:
         """The settings, for the record of a run."""
@@ -364,14 +370,34 @@ class KMeansEnsemble:
         self, features: NDArray[np.float64], n_segments: int, seed: np.random.SeedSequence
     ) -> NDArray[np.int32]:
         x = np.asarray(features, dtype=np.float64)
-        n, d = x.shape
+        n = x.shape[0]
         k_lo = max(1, math.ceil(self.k_factors[0] * n_segments))
         k_hi = max(k_lo, math.floor(self.k_factors[1] * n_segments))
         k_lo, k_hi = min(k_lo, n), min(k_hi, n)
+        seeds = [_child(seed, t) for t in range(self.n_runs)]
+        jobs = min(self.jobs, self.n_runs)
+        if jobs == 1:
+            return self._runs(x, k_lo, k_hi, seeds)
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # contiguous groups of runs, so the features travel to each worker once
+        groups = [g.tolist() for g in np.array_split(np.arange(self.n_runs), jobs)]
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            parts = pool.map(_ensemble_worker, [(self, x, k_lo, k_hi, [seeds[t] for t in g])
+                                                for g in groups])
+            return np.concatenate(list(parts), axis=0)
+
+    def _runs(self, x: NDArray[np.float64], k_lo: int, k_hi: int,
+              seeds: list[np.random.SeedSequence]) -> NDArray[np.int32]:
+        """Base clusterings ``(len(seeds), N) int32``, run ``t`` from ``seeds[t]`` alone."""
+        n, d = x.shape
         m = max(1, math.ceil(self.subspace * d))
-        out = np.empty((self.n_runs, n), dtype=np.int32)
-        for t in range(self.n_runs):
-            rng = np.random.default_rng(_child(seed, t))
+        out = np.empty((len(seeds), n), dtype=np.int32)
+        for t, run_seed in enumerate(seeds):
+            rng = np.random.default_rng(run_seed)
             k = int(rng.integers(k_lo, k_hi + 1))
             cols = np.sort(rng.choice(d, size=m, replace=False)) if m < d else np.arange(d)
             xs = np.ascontiguousarray(x[:, cols])
@@ -383,6 +409,15 @@ class KMeansEnsemble:
                 out[t] = kmeans2(xs, k, iter=self.max_iter, minit="++", seed=rng,
                                  missing="warn")[1]
         return out
+
+
+def _ensemble_worker(args: tuple[Any, ...]) -> NDArray[np.int32]:
+    """Process-pool task: a group of :class:`KMeansEnsemble` runs on one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    ensemble, x, k_lo, k_hi, seeds = args
+    with threadpool_limits(1):
+        return ensemble._runs(x, k_lo, k_hi, seeds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1046,6 +1081,7 @@ def segment_mesh(
     cache: Any = None,
     scaling: str = "l2",
     max_columns: int | None = None,
+    jobs: int = 1,
     **kwargs: Any,
 ) -> SegmentationResult:
     """Descriptor preset → scaled features → consensus segmentation of one mesh.
@@ -1058,6 +1094,8 @@ def segment_mesh(
         (AWFT, default), ``"hks"``, ``"wks"``, ``"gps"``, ``"wft"``
     frames, cache : passed to ``compute_descriptor``
     scaling, max_columns : passed to :func:`prepare_features`
+    jobs : worker processes for the precompute of the bases and, unless ``ensemble`` is
+        given, for the default :class:`KMeansEnsemble`'s runs (results do not depend on it)
     **kwargs : passed to :func:`consensus_segmentation` (``faces`` and ``mass`` are filled in)
 
     Returns
@@ -1071,9 +1109,11 @@ def segment_mesh(
     if not isinstance(mesh, Mesh):
         mesh = load_mesh(*mesh) if isinstance(mesh, tuple) else load_mesh(mesh)
     t0 = time.perf_counter()
-    desc, names = compute_descriptor(mesh, preset, frames=frames, cache=cache)
+    desc, names = compute_descriptor(mesh, preset, frames=frames, cache=cache, jobs=jobs)
     t_desc = time.perf_counter() - t0
     x = prepare_features(desc, scaling=scaling, max_columns=max_columns, source=mesh.source)
+    if kwargs.get("ensemble") is None:
+        kwargs["ensemble"] = KMeansEnsemble(jobs=jobs)
     kwargs.setdefault("faces", mesh.faces)
     kwargs.setdefault("mass", lumped_mass(mesh.vertices, mesh.faces))
     kwargs.setdefault("source", mesh.source)
@@ -1183,6 +1223,9 @@ def add_segment_arguments(p: Any) -> None:
     p.add_argument("--scaling", default="l2", choices=list(SCALINGS))
     p.add_argument("--max-columns", type=int, help="keep the first columns only (GPS: 20)")
     p.add_argument("--runs", type=int, default=100, help="base clusterings T (default 100)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes for the precompute and the base clusterings "
+                        "(default 1; results do not depend on it)")
     p.add_argument("--max-iter", type=int, default=100_000, help="solver iterations cap")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--atom-weights", default="count", choices=list(WEIGHTINGS))
@@ -1230,7 +1273,8 @@ def run_segment(args: Any) -> int:
             res = segment_mesh(
                 mesh, k, args.preset, frames=args.frames, cache=args.cache,
                 scaling=args.scaling, max_columns=args.max_columns,
-                ensemble=KMeansEnsemble(n_runs=args.runs), seed=args.seed,
+                ensemble=KMeansEnsemble(n_runs=args.runs, jobs=args.jobs), seed=args.seed,
+                jobs=args.jobs,
                 max_iter=args.max_iter, atom_weights=args.atom_weights, mode=args.mode,
                 confidence=args.confidence, connectivity=args.connectivity,
             )
