@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import logging
 import math
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +36,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigsh, splu
 
+from torch_awft._pool import process_pool
 from torch_awft.errors import SolverError
 
 __all__ = ["DENSE_MAX_N", "METHODS", "eigenpairs", "eigenpairs_many"]
@@ -371,7 +370,5 @@ def eigenpairs_many(
     jobs = max(1, min(int(jobs), len(tasks)))
     if jobs == 1:
         return [eigenpairs(W, m, kk, **kw) for W, m, kk, kw in tasks]
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+    with process_pool(jobs) as pool:
         return list(pool.map(_worker, tasks))

@@ -378,14 +378,11 @@ class KMeansEnsemble:
         jobs = min(self.jobs, self.n_runs)
         if jobs == 1:
             return self._runs(x, k_lo, k_hi, seeds)
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from torch_awft._pool import process_pool
 
         # contiguous groups of runs, so the features travel to each worker once
         groups = [g.tolist() for g in np.array_split(np.arange(self.n_runs), jobs)]
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with process_pool(jobs) as pool:
             parts = pool.map(_ensemble_worker, [(self, x, k_lo, k_hi, [seeds[t] for t in g])
                                                 for g in groups])
             return np.concatenate(list(parts), axis=0)
