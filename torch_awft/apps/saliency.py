@@ -1290,7 +1290,8 @@ def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"])
     p.add_argument("--reading", default="support", choices=["support", "argmax"])
     p.add_argument("--final-threshold", type=float, default=0.1)
-    p.add_argument("--output", "-o", default=".", help="output folder (default: .)")
+    p.add_argument("--out", "--output", "-o", dest="output", default=".",
+                   help="output folder (default: .)")
     p.add_argument("--render", action="store_true", help="also write <stem>_saliency.png")
 
 
