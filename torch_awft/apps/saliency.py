@@ -1344,9 +1344,10 @@ def cli_command(args: argparse.Namespace) -> int:
                 out / f"{stem}_saliency.png",
                 title=f"{stem} {args.method}",
             )
+        stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
         print(
             f"{path}: {res.points.size} points ({args.method}, {args.setting}), "
-            f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s",
+            f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s ({stages})",
             file=sys.stdout,
         )
     return 0
