@@ -405,6 +405,31 @@ def plot_fidelity_goodness(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def paired_comparison(rows: list[dict[str, Any]], base: str = "awft", n_boot: int = 2000,
+                      seed: int = 0) -> dict[str, dict[str, Any]]:
+    """``base`` against every other feature on the models both have, per metric:
+    ``higher``/``lower`` model counts, ``mean`` difference and its bootstrap ``lo``/``hi``."""
+    value = {(int(r["model"]), r["feature"]): r for r in rows if not r.get("error")}
+    out: dict[str, dict[str, Any]] = {}
+    for other in FEATURES:
+        if other == base:
+            continue
+        models = sorted(m for m, f in value if f == base and (m, other) in value)
+        if not models:
+            continue
+        row: dict[str, Any] = {"n_models": len(models)}
+        for metric in ("fidelity", "goodness"):
+            d = np.array([float(value[(m, base)][metric]) - float(value[(m, other)][metric])
+                          for m in models])
+            rng = np.random.default_rng(seed)
+            boot = d[rng.integers(0, d.size, size=(n_boot, d.size))].mean(axis=1)
+            row[metric] = {"higher": int((d > 0).sum()), "lower": int((d < 0).sum()),
+                           "mean": float(d.mean()), "lo": float(np.percentile(boot, 2.5)),
+                           "hi": float(np.percentile(boot, 97.5))}
+        out[other] = row
+    return out
+
+
 def write_tables(rows: list[dict[str, Any]], path: Path, settings: dict[str, Any]) -> str:
     """Markdown report from result rows (CSV rows or fresh dicts)."""
     ok = [r for r in rows if not r.get("error")]
@@ -485,6 +510,22 @@ def write_tables(rows: list[dict[str, Any]], path: Path, settings: dict[str, Any
             f"{_fmt(a.get('t_segment'), 1)} |"
         )
     lines.append("")
+
+    paired = paired_comparison(ok)
+    if paired:
+        lines += ["## AWFT against each feature, model by model", "",
+                  "Models where AWFT scores higher / lower, the mean difference (AWFT − other) "
+                  "and its bootstrap 95% interval over models (2000 resamples, seed 0).", "",
+                  "| against | models | Fidelity higher / lower | Fidelity diff [95%] "
+                  "| Goodness higher / lower | Goodness diff [95%] |",
+                  "|---" * 6 + "|"]
+        for other, row in paired.items():
+            cells = [f"{row[m]['higher']} / {row[m]['lower']} | {row[m]['mean']:+.3f} "
+                     f"[{row[m]['lo']:.3f}, {row[m]['hi']:.3f}]"
+                     for m in ("fidelity", "goodness")]
+            lines.append(f"| {LABELS.get(other, other)} | {row['n_models']} | "
+                         + " | ".join(cells) + " |")
+        lines.append("")
 
     pf = [f for f in FEATURES if f in feats]
     lines += ["## The paper's Table 1 (semantic ground truth; for comparison only)", "",

@@ -601,3 +601,20 @@ def test_ensemble_runs_do_not_depend_on_jobs():
     assert serial.shape == (7, 180) and np.array_equal(serial, parallel)
     with pytest.raises(ValueError, match="jobs"):
         KMeansEnsemble(jobs=0)
+
+
+def test_benchmark_paired_comparison():
+    mod = _benchmark_module()
+    rows = []
+    for model, (fa, fg) in enumerate([(0.9, 0.5), (0.8, 0.6), (0.7, 0.7)]):
+        for feat, fid in (("awft", fa), ("gps", fg)):
+            r = mod._blank("ant", model, feat)
+            r.update(fidelity=fid, goodness=0.5)
+            rows.append(r)
+    paired = mod.paired_comparison(rows)
+    assert list(paired) == ["gps"] and paired["gps"]["n_models"] == 3
+    fid = paired["gps"]["fidelity"]
+    assert (fid["higher"], fid["lower"]) == (2, 0)
+    assert fid["mean"] == pytest.approx(0.2) and fid["lo"] <= 0.2 <= fid["hi"]
+    good = paired["gps"]["goodness"]
+    assert (good["higher"], good["lower"], good["mean"]) == (0, 0, 0.0)
