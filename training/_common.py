@@ -1,4 +1,5 @@
-"""Pieces shared by the training scripts: layered YAML configs and the run's log file."""
+"""Pieces shared by the training scripts: layered YAML configs, the run's log file, atomic
+outputs, the bases-cache folder, the learning-rate schedule and resume checks."""
 
 from __future__ import annotations
 
@@ -6,16 +7,26 @@ import copy
 import functools
 import hashlib
 import importlib
+import json
 import logging
+import math
 import os
-from collections.abc import Collection, Mapping
+import sys
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from torch_awft._atomic import atomic_write
 from torch_awft.config import read_yaml_mapping
 from torch_awft.errors import ConfigError
 
-__all__ = ["attach_log_file", "descriptor_code_hash", "invalid_value", "layered_config"]
+__all__ = [
+    "atomic_text", "atomic_torch", "attach_log_file", "console_logging", "descriptor_code_hash",
+    "invalid_value", "layered_config", "lr_factor", "plain", "resolve_cache", "semantic_diff",
+    "write_metrics",
+]
 
 
 def _merge(
@@ -106,3 +117,89 @@ def descriptor_code_hash() -> str:
                 "torch_awft.eigen", "torch_awft.laplacian", "torch_awft.frames"):
         h.update(Path(importlib.import_module(mod).__file__).read_bytes())
     return h.hexdigest()[:16]
+
+
+def console_logging(log: logging.Logger, quiet: bool) -> None:
+    """Timestamped INFO lines on stdout (WARNING with ``quiet``) unless logging is configured."""
+    if not log.handlers and not logging.getLogger().handlers:
+        h = logging.StreamHandler(sys.stdout)
+        h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        log.addHandler(h)
+        log.propagate = False
+    log.setLevel(logging.WARNING if quiet else logging.INFO)
+
+
+def resolve_cache(value: Any) -> Path | None:
+    """The bases cache folder: ``value``, else ``$AWFT_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/torch_awft/bases`` or ``~/.cache/torch_awft/bases``.
+
+    ``None`` or ``True`` pick the default; ``False`` or ``"none"``/``"off"``/``"false"`` mean
+    no cache.
+    """
+    if value is False or (isinstance(value, str) and value.lower() in ("none", "off", "false")):
+        return None
+    if value is None or value is True:
+        env = os.environ.get("AWFT_CACHE_DIR")
+        if env:
+            return Path(env).expanduser()
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
+        return base / "torch_awft" / "bases"
+    return Path(value).expanduser()
+
+
+def plain(obj: Any) -> Any:
+    """JSON/YAML/weights_only-safe copy (tuples → lists, numpy scalars → Python)."""
+    if isinstance(obj, Mapping):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def atomic_text(path: Path, text: str) -> None:
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
+
+
+def atomic_torch(path: Path, obj: Any) -> None:
+    import torch
+
+    with atomic_write(path) as fh:
+        torch.save(obj, fh)
+
+
+def write_metrics(out_dir: Path, metrics: Sequence[Mapping[str, Any]]) -> None:
+    """``OUT/metrics.jsonl``, one JSON object per epoch, rewritten whole (atomically)."""
+    atomic_text(out_dir / "metrics.jsonl", "".join(json.dumps(plain(m)) + "\n" for m in metrics))
+
+
+def semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any], free: Collection[str],
+                  leaves: Collection[str] = ()) -> list[str]:
+    """Keys (dotted) whose values differ between two configs, ignoring the top-level keys in
+    ``free`` (those a resumed run may change) and ``train.epochs``; dict-valued keys in
+    ``leaves`` compare whole."""
+    out = []
+    for key in sorted(set(new) | set(old)):
+        if key in free:
+            continue
+        a, b = new.get(key), old.get(key)
+        if isinstance(a, Mapping) and isinstance(b, Mapping) and key not in leaves:
+            out += [f"{key}.{k}" for k in sorted(set(a) | set(b))
+                    if (key, k) != ("train", "epochs") and plain(a.get(k)) != plain(b.get(k))]
+        elif plain(a) != plain(b):
+            out.append(key)
+    return out
+
+
+def lr_factor(tc: Mapping[str, Any], step: int, total: int) -> float:
+    """Learning-rate multiplier at ``step`` of ``total``: 1, or cosine down to
+    ``tc["lr_min_factor"]`` when ``tc["lr_schedule"] == "cosine"``."""
+    if tc["lr_schedule"] == "constant" or total <= 1:
+        return 1.0
+    lo = float(tc["lr_min_factor"])
+    return lo + (1.0 - lo) * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))

@@ -87,7 +87,6 @@ import argparse
 import dataclasses
 import datetime
 import functools
-import json
 import logging
 import math
 import os
@@ -108,10 +107,18 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 from torch_awft._atomic import atomic_write  # noqa: E402
 from torch_awft.errors import ConfigError  # noqa: E402
 from training._common import (  # noqa: E402
+    atomic_text,
+    atomic_torch,
     attach_log_file,
+    console_logging,
     descriptor_code_hash,
     invalid_value,
     layered_config,
+    lr_factor,
+    plain,
+    resolve_cache,
+    semantic_diff,
+    write_metrics,
 )
 
 __all__ = [
@@ -252,21 +259,6 @@ def _validate(cfg: dict[str, Any], where: str) -> None:
     if not isinstance(cfg["head"]["hidden"], (list, tuple)):
         raise bad("head.hidden", "a list of layer sizes")
     cfg["head"]["hidden"] = [int(h) for h in cfg["head"]["hidden"]]
-
-
-def resolve_cache(value: Any) -> Path | None:
-    """The bases cache folder: ``value``, else ``$AWFT_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/torch_awft/bases`` or ``~/.cache/torch_awft/bases``; ``False`` = none."""
-    if value is False or (isinstance(value, str) and value.lower() in ("none", "off", "false")):
-        return None
-    if value is None:
-        env = os.environ.get("AWFT_CACHE_DIR")
-        if env:
-            return Path(env).expanduser()
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-        return base / "torch_awft" / "bases"
-    return Path(value).expanduser()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -528,7 +520,7 @@ def _descriptor_key(sample: Any, cfg: Mapping[str, Any], preset: Any) -> str:
 
     params = {
         "what": "training-input-descriptor", "version": 1, "frames": cfg["frames"],
-        "preset": _plain(dataclasses.asdict(preset)),
+        "preset": plain(dataclasses.asdict(preset)),
         "precompute": preset_config(preset, cfg["frames"]).to_dict(),
         "code": descriptor_code_hash(),
     }
@@ -792,37 +784,14 @@ def _val_embeddings(model: torch.nn.Module, shapes: Mapping[int, ShapeData]) -> 
 # ---------------------------------------------------------------------------------------------
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    with atomic_write(path, "w") as fh:
-        fh.write(text)
-
-
 def _atomic_npy(path: Path, array: np.ndarray) -> None:
     with atomic_write(path) as fh:  # a file object: np.save would append ".npy" to a name
         np.save(fh, array, allow_pickle=False)
 
 
-def _atomic_torch(path: Path, obj: Any) -> None:
-    with atomic_write(path) as fh:
-        torch.save(obj, fh)
-
-
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """A training checkpoint (``weights_only=True``: plain tensors and containers only)."""
     return torch.load(Path(path), map_location="cpu", weights_only=True)
-
-
-def _plain(obj: Any) -> Any:
-    """JSON/YAML/weights_only-safe copy (tuples → lists, numpy scalars → Python)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 # ---------------------------------------------------------------------------------------------
@@ -845,28 +814,6 @@ class TrainResult:
     @property
     def head(self):
         return _head(self.model)
-
-
-def _semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any]) -> list[str]:
-    """Keys (dotted) whose values differ, ignoring the ones a resumed run may change."""
-    out = []
-    for key in sorted(set(new) | set(old)):
-        if key in _RESUME_FREE:
-            continue
-        a, b = new.get(key), old.get(key)
-        if isinstance(a, Mapping) and isinstance(b, Mapping) and key != "hard":
-            out += [f"{key}.{k}" for k in sorted(set(a) | set(b))
-                    if (key, k) != ("train", "epochs") and _plain(a.get(k)) != _plain(b.get(k))]
-        elif _plain(a) != _plain(b):
-            out.append(key)
-    return out
-
-
-def _lr_factor(tc: Mapping[str, Any], step: int, total: int) -> float:
-    if tc["lr_schedule"] == "constant" or total <= 1:
-        return 1.0
-    lo = float(tc["lr_min_factor"])
-    return lo + (1.0 - lo) * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
 
 
 def train(
@@ -905,7 +852,7 @@ def train(
         old = load_training_config(ckpt["config"])
         if config is None:  # the checkpoint's config, with the command line's overrides
             cfg = load_training_config(old, overrides)
-        diff = _semantic_diff(cfg, old)
+        diff = semantic_diff(cfg, old, _RESUME_FREE, leaves=("hard",))
         if diff:
             raise ConfigError(
                 f"--resume: the config differs from {ckpt_path}'s in {diff}; use the same "
@@ -916,7 +863,7 @@ def train(
         log.info("--resume: no %s yet, starting a new run", ckpt_path)
     cfg["out"] = str(out_dir)
     cfg["cache"] = None if resolve_cache(cfg["cache"]) is None else str(resolve_cache(cfg["cache"]))
-    cfg = _plain(cfg)
+    cfg = plain(cfg)
 
     dist = dist_from_env()
     if dist.enabled and int(cfg["train"]["triplets_per_pair"]) < dist.world_size:
@@ -968,7 +915,7 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
     main = dist.is_main
     progress = progress and main
     if main:
-        _atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+        atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
     log.info("training %s (%s, model=%s) -> %s", cfg["name"] or "", cfg["dataset"],
              cfg["model"], out_dir)
     log.info("bases cache: %s", cfg["cache"] or "none")
@@ -1034,7 +981,7 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
         metrics, best = list(ckpt["metrics"]), ckpt["best"]
         log.info("resumed from %s at epoch %d (step %d)", ckpt_path, epoch, step)
         if main:
-            _write_metrics(out_dir, metrics)
+            write_metrics(out_dir, metrics)
     # DDP after the checkpoint is loaded: its constructor broadcasts rank 0's (equal) state
     net = wrap_ddp(model, dist)
     baseline = metrics[0].get("val", {}) if metrics else {}
@@ -1043,7 +990,7 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
         metrics.append({"epoch": 0, "model": f"untrained {cfg['preset']}",
                         "val_cmc1": baseline["cmc1"], "val": baseline})
         if main:
-            _write_metrics(out_dir, metrics)
+            write_metrics(out_dir, metrics)
         log.info("baseline (untrained %s): val CMC@1 %.4f  CMC@10 %.4f  sym CMC@1 %s",
                  cfg["preset"], baseline["cmc1"], baseline["cmc10"],
                  _fmt(baseline.get("cmc1_sym")))
@@ -1062,7 +1009,7 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
         for k in bar:
             x, y = shapes[train_pairs[k][0]], shapes[train_pairs[k][1]]
             for _ in range(int(tc["steps_per_pair"])):
-                f = _lr_factor(tc, step, total_steps)
+                f = lr_factor(tc, step, total_steps)
                 for g in opt.param_groups:
                     g["lr"] = g["base_lr"] * f
                 loss, active = train_step(model, opt, x, y, tc, gen, use_hard, mine,
@@ -1090,10 +1037,10 @@ def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start
             best = {"epoch": epoch, "val_cmc1": val["cmc1"]}
         if main:  # every rank holds the same state (weights, optimiser, generators)
             state = _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best)
-            _atomic_torch(ckpt_path, state)
+            atomic_torch(ckpt_path, state)
             if improved:
-                _atomic_torch(best_path, state)
-            _write_metrics(out_dir, metrics)
+                atomic_torch(best_path, state)
+            write_metrics(out_dir, metrics)
         log.info("epoch %d/%d  loss %.4f  active %.3f  val CMC@1 %.4f  CMC@10 %.4f  "
                  "sym CMC@1 %s  best %.4f @%d  %.1f s%s", epoch, tc["epochs"], rec["loss"],
                  rec["active"], val["cmc1"], val["cmc10"], _fmt(val.get("cmc1_sym")),
@@ -1229,15 +1176,15 @@ def _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best) -> dict[s
     state: dict[str, Any] = {
         "format": CHECKPOINT_FORMAT,
         "model": cfg["model"],
-        "head_config": _plain(head.config()),
+        "head_config": plain(head.config()),
         "head_state": {k: v.detach().clone() for k, v in head.state_dict().items()},
         "optimizer_state": opt.state_dict(),
         "epoch": epoch,
         "step": step,
         "rng": {"torch_generator": gen.get_state(), "torch_global": torch.get_rng_state(),
-                "numpy": _plain(rng.bit_generator.state)},
+                "numpy": plain(rng.bit_generator.state)},
         "config": cfg,
-        "metrics": _plain(metrics),
+        "metrics": plain(metrics),
         "best": best,
         "input": {"preset": cfg["preset"], "frames": cfg["frames"]},
     }
@@ -1246,11 +1193,6 @@ def _checkpoint(cfg, model, opt, gen, rng, epoch, step, metrics, best) -> dict[s
         state["layer_state"] = {k: v.detach().clone()
                                 for k, v in model.layer.state_dict().items()}
     return state
-
-
-def _write_metrics(out_dir: Path, metrics: Sequence[Mapping[str, Any]]) -> None:
-    _atomic_text(out_dir / "metrics.jsonl",
-                 "".join(json.dumps(_plain(m)) + "\n" for m in metrics))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1289,12 +1231,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     if argv[:1] == ["--"]:  # `torch-awft train -- --config ...` passes the separator along
         argv = argv[1:]
     args = build_parser(prog).parse_args(argv)
-    if not log.handlers and not logging.getLogger().handlers:
-        h = logging.StreamHandler(sys.stdout)
-        h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
-        log.addHandler(h)
-        log.propagate = False
-    log.setLevel(logging.WARNING if args.quiet else logging.INFO)
+    console_logging(log, args.quiet)
     if args.config is None and not args.resume:
         print("error: --config is required (or --resume with --out)", file=sys.stderr)
         return 2

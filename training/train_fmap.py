@@ -70,10 +70,18 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 from torch_awft._atomic import atomic_write  # noqa: E402
 from torch_awft.errors import ConfigError  # noqa: E402
 from training._common import (  # noqa: E402
+    atomic_text,
+    atomic_torch,
     attach_log_file,
+    console_logging,
     descriptor_code_hash,
     invalid_value,
     layered_config,
+    lr_factor,
+    plain,
+    resolve_cache,
+    semantic_diff,
+    write_metrics,
 )
 
 __all__ = ["DEFAULTS", "evaluate", "load_fmap_config", "main", "train"]
@@ -123,7 +131,7 @@ _RESUME_FREE = {"out", "data_root", "cache", "threads", "name"}
 
 
 # ---------------------------------------------------------------------------------------------
-# Configuration (small helpers copied from training/train.py on purpose: that file changes)
+# Configuration
 # ---------------------------------------------------------------------------------------------
 
 
@@ -196,43 +204,6 @@ def _shape_ids(spec: Any, where: str) -> list[int]:
     if isinstance(spec, Sequence) and spec and all(isinstance(i, int) for i in spec):
         return [int(i) for i in spec]
     raise ConfigError(f"{where}: expected 'a-b' or a non-empty list of indices, got {spec!r}")
-
-
-def resolve_cache(value: Any) -> Path | None:
-    """The bases-cache folder of a ``cache`` value (``false`` / ``"none"``: no cache)."""
-    if value is False or (isinstance(value, str) and value.lower() == "none"):
-        return None
-    if value in (None, True):
-        env = os.environ.get("AWFT_CACHE_DIR")
-        if env:
-            return Path(env).expanduser()
-        xdg = os.environ.get("XDG_CACHE_HOME")
-        base = Path(xdg).expanduser() if xdg else Path.home() / ".cache"
-        return base / "torch_awft" / "bases"
-    return Path(value).expanduser()
-
-
-def _plain(obj: Any) -> Any:
-    """JSON/YAML/weights_only-safe copy (tuples → lists, numpy scalars → Python)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    with atomic_write(path, "w") as fh:
-        fh.write(text)
-
-
-def _atomic_torch(path: Path, obj: Any) -> None:
-    with atomic_write(path) as fh:
-        torch.save(obj, fh)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -412,27 +383,6 @@ def validate(model, shapes: Mapping[int, FmapShape], pairs: Sequence[tuple[int, 
                       for (i, j), e in zip(pairs, errs, strict=True)]}
 
 
-def _lr_factor(tc: Mapping[str, Any], step: int, total: int) -> float:
-    if tc["lr_schedule"] == "constant" or total <= 1:
-        return 1.0
-    lo = float(tc["lr_min_factor"])
-    return lo + (1.0 - lo) * 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
-
-
-def _semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any]) -> list[str]:
-    out = []
-    for key in sorted(set(new) | set(old)):
-        if key in _RESUME_FREE:
-            continue
-        a, b = new.get(key), old.get(key)
-        if isinstance(a, Mapping) and isinstance(b, Mapping):
-            out += [f"{key}.{k}" for k in sorted(set(a) | set(b))
-                    if (key, k) != ("train", "epochs") and _plain(a.get(k)) != _plain(b.get(k))]
-        elif _plain(a) != _plain(b):
-            out.append(key)
-    return out
-
-
 # ---------------------------------------------------------------------------------------------
 # Training
 # ---------------------------------------------------------------------------------------------
@@ -485,7 +435,7 @@ def train(
         old = load_fmap_config(ckpt["config"])
         if config is None:
             cfg = load_fmap_config(old, overrides)
-        diff = _semantic_diff(cfg, old)
+        diff = semantic_diff(cfg, old, _RESUME_FREE)
         if diff:
             raise ConfigError(f"--resume: the config differs from {last_path}'s in {diff}; only "
                               f"train.epochs and {sorted(_RESUME_FREE)} may change")
@@ -494,7 +444,7 @@ def train(
     cfg["out"] = str(out_dir)
     cache = resolve_cache(cfg["cache"])
     cfg["cache"] = None if cache is None else str(cache)
-    cfg = _plain(cfg)
+    cfg = plain(cfg)
     if cfg["threads"] is not None:
         torch.set_num_threads(int(cfg["threads"]))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -512,20 +462,16 @@ def _checkpoint(cfg, model, opt, rng, epoch, step, metrics, best) -> dict[str, A
     return {
         "kind": "fmap_net",
         "format": CHECKPOINT_FORMAT,
-        "model_config": _plain(model.config()),
+        "model_config": plain(model.config()),
         "model_state": {k: v.detach().clone() for k, v in model.state_dict().items()},
         "optimizer_state": opt.state_dict(),
         "epoch": epoch,
         "step": step,
-        "rng": {"torch_global": torch.get_rng_state(), "numpy": _plain(rng.bit_generator.state)},
+        "rng": {"torch_global": torch.get_rng_state(), "numpy": plain(rng.bit_generator.state)},
         "config": cfg,
-        "metrics": _plain(metrics),
+        "metrics": plain(metrics),
         "best": best,
     }
-
-
-def _write_metrics(out_dir: Path, metrics: Sequence[Mapping[str, Any]]) -> None:
-    _atomic_text(out_dir / "metrics.jsonl", "".join(json.dumps(_plain(m)) + "\n" for m in metrics))
 
 
 def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start):
@@ -534,7 +480,7 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
     from torch_awft.fmap_net import CHECKPOINT_FORMAT
 
     tc = cfg["train"]
-    _atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+    atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
     log.info("training fmap net %s (%s, %s, loss=%s) -> %s", cfg["name"] or "", cfg["dataset"],
              cfg["method"], tc["loss"], out_dir)
     t0 = time.perf_counter()
@@ -584,7 +530,7 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
                         "val": val})
         log.info("epoch 0 (initialised network): val err %.4f  fmap err %.3f", val["err"],
                  val["fmap_err"])
-    _write_metrics(out_dir, metrics)
+    write_metrics(out_dir, metrics)
 
     model.train()
     while epoch < int(tc["epochs"]):
@@ -596,7 +542,7 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
         bar = tqdm(order, desc=f"epoch {epoch}/{tc['epochs']}", unit="pair",
                    disable=not progress, file=sys.stderr, leave=False)
         for p in bar:
-            f = _lr_factor(tc, step, total_steps)
+            f = lr_factor(tc, step, total_steps)
             for g in opt.param_groups:
                 g["lr"] = float(tc["lr"]) * f
             i, j = train_pairs[p]
@@ -624,10 +570,10 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
         if improved:
             best = {"epoch": epoch, "val_err": val["err"]}
         state = _checkpoint(cfg, model, opt, rng, epoch, step, metrics, best)
-        _atomic_torch(last_path, state)
+        atomic_torch(last_path, state)
         if improved:
-            _atomic_torch(best_path, state)
-        _write_metrics(out_dir, metrics)
+            atomic_torch(best_path, state)
+        write_metrics(out_dir, metrics)
         log.info("epoch %d/%d  loss %.4f  val err %.4f  fmap err %.3f  best %.4f @%d  "
                  "%.1f s (%.3f s/step)", epoch, tc["epochs"], rec["loss"], val["err"],
                  val["fmap_err"], best["val_err"], best["epoch"], rec["seconds"],
@@ -702,7 +648,7 @@ def evaluate(checkpoint: str | os.PathLike, *, data_root: Any = None, cache: Any
         "pairs": per_pair,
     }
     if out is not None:
-        _atomic_text(Path(out) / "eval.json", json.dumps(res, indent=1))
+        atomic_text(Path(out) / "eval.json", json.dumps(res, indent=1))
     return res
 
 
@@ -738,12 +684,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Command-line entry point; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(prog).parse_args(argv)
-    if not log.handlers and not logging.getLogger().handlers:
-        h = logging.StreamHandler(sys.stdout)
-        h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
-        log.addHandler(h)
-        log.propagate = False
-    log.setLevel(logging.WARNING if args.quiet else logging.INFO)
+    console_logging(log, args.quiet)
     from torch_awft.errors import TorchAWFTError
 
     try:
