@@ -52,7 +52,7 @@ from torch_awft.errors import ConfigError
 from torch_awft.layer import AWFTLayer
 from torch_awft.mesh import Mesh
 from torch_awft.precompute import precompute
-from torch_awft.transform import normalize_channels
+from torch_awft.transform import channel_labels, normalize_channels
 
 __all__ = [
     "PRESETS",
@@ -185,15 +185,15 @@ def _functions(p: DescriptorPreset, mesh: Mesh, bases: SpectralBases, frames: st
 
 
 def _names(p: DescriptorPreset, n_freq: int) -> list[str]:
+    """Channel names ``tau=…|iso or a…_t…(degrees)|function[|k=…]``, in the layer's order."""
+    configs = [(a, math.radians(t)) for a, t in p.slots]
+    labels = channel_labels(p.taus, configs, list(p.functions),
+                            None if p.mode == "twp" else n_freq)
     names = []
-    for tau in p.taus:
-        for a, t in p.slots:
-            op = "iso" if a == 0 else f"a{a:g}_t{t:g}"
-            for f in p.functions:
-                if p.mode == "twp":
-                    names.append(f"tau={tau:g}|{op}|{f}")
-                else:
-                    names += [f"tau={tau:g}|{op}|{f}|k={j}" for j in range(n_freq)]
+    for d in labels:
+        op = "iso" if d["isotropic"] else f"a{d['alpha']:g}_t{d['theta_deg']:g}"
+        names.append(f"tau={d['tau']:g}|{op}|{d['function']}"
+                     + (f"|k={d['k']}" if "k" in d else ""))
     return names
 
 
