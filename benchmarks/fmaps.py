@@ -10,7 +10,7 @@ table.
 
     OMP_NUM_THREADS=1 python benchmarks/fmaps.py --cache /tmp/awft_cache --repeats 3
 
-``evaluate`` runs :func:`torch_awft.correspondence.run_evaluation` with map pipelines on a
+``evaluate`` runs :func:`torch_awft.apps.correspondence.run_evaluation` with map pipelines on a
 documented pair subset (the numbers of the README's functional-map table)::
 
     OMP_NUM_THREADS=1 python benchmarks/fmaps.py evaluate --dataset faust_r --protocol 80-99 \
@@ -32,11 +32,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from torch_awft import fmaps
+from torch_awft.spectral import fmaps
 
 
 def _load(cache):
-    from torch_awft.correspondence import _isotropic_bases, describe_samples, make_dataset
+    from torch_awft.apps.correspondence import _isotropic_bases, describe_samples, make_dataset
 
     ds = make_dataset("faust_r", cache=cache)
     samples = [ds[0], ds[1]]
@@ -50,7 +50,7 @@ def _load(cache):
 
 def evaluate(argv: list[str]) -> None:
     """The ``evaluate`` subcommand (see the module docstring)."""
-    from torch_awft.correspondence import make_dataset, run_evaluation
+    from torch_awft.apps.correspondence import make_dataset, run_evaluation
 
     ap = argparse.ArgumentParser(prog="fmaps.py evaluate")
     ap.add_argument("--dataset", default="faust_r")

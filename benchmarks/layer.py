@@ -31,7 +31,7 @@ N, K, T, F, SLOTS = 6890, 200, 2, 5, 10  # paper-awft: 10 operator slots, 5 func
 
 def fake_bases(n=N, k=K, o=9, seed=0):
     """A-orthonormal random bases with a Laplacian-like spectrum (timing only)."""
-    from torch_awft.bases import OperatorConfig, SpectralBases
+    from torch_awft.geometry.bases import OperatorConfig, SpectralBases
 
     rng = np.random.default_rng(seed)
     mass = rng.uniform(0.5, 1.5, n) * (2.0 / n)
@@ -56,8 +56,8 @@ def flops(batch=1):
 
 def _variant(name, dtype, batch, backward, threads, repeats, q):
     torch.set_num_threads(threads)
-    from torch_awft.descriptors import preset_layer
-    from torch_awft.layer import collate_bases
+    from torch_awft.nn.descriptors import preset_layer
+    from torch_awft.nn.layer import collate_bases
 
     dt = getattr(torch, dtype)
     b = fake_bases()
@@ -127,8 +127,8 @@ def run_in_process(target, *args):
 
 def interleaved(threads: int, repeats: int, batch: int = 8) -> None:
     torch.set_num_threads(threads)
-    from torch_awft.descriptors import preset_layer
-    from torch_awft.layer import collate_bases
+    from torch_awft.nn.descriptors import preset_layer
+    from torch_awft.nn.layer import collate_bases
 
     b = fake_bases()
     layer = preset_layer("paper-awft").float()

@@ -44,12 +44,12 @@ import numpy as np
 import scipy.sparse as sp
 
 import torch_awft
-from torch_awft import functions as fn
 from torch_awft import load_mesh, precompute, principal_curvature
 from torch_awft._atomic import atomic_write
-from torch_awft.descriptors import compute_descriptor, preset_config
-from torch_awft.frames import face_directions, face_frames
-from torch_awft.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
+from torch_awft.geometry import functions as fn
+from torch_awft.geometry.frames import face_directions, face_frames
+from torch_awft.geometry.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
+from torch_awft.nn.descriptors import compute_descriptor, preset_config
 
 log = logging.getLogger("parity_report")
 

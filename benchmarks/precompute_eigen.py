@@ -1,4 +1,4 @@
-"""Benchmark of the eigen-solvers of torch_awft.eigen (the 9 operators of the paper's setup).
+"""Benchmark of the eigen-solvers of torch_awft.geometry.eigen (the paper's 9 operators).
 
 Times, side by side in one run with interleaved repeats (medians reported):
 
@@ -35,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
-from torch_awft.eigen import eigenpairs, eigenpairs_many
+from torch_awft.geometry.eigen import eigenpairs, eigenpairs_many
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT.parent / "shared" / "reference" / "faust_tr_reg_090"
@@ -56,7 +56,7 @@ def large_operators():
     """Subdivided FAUST (≈27.5k vertices): cotangent W and a reweighted variant, mass."""
     import trimesh
 
-    from torch_awft.laplacian import cotangent_stiffness, lumped_mass
+    from torch_awft.geometry.laplacian import cotangent_stiffness, lumped_mass
 
     mesh = trimesh.load(FAUST_PLY, process=False).subdivide()
     v, f = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)

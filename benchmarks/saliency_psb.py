@@ -61,8 +61,8 @@ from torch_awft.eval.saliency import (
     error_curves,
     load_proxy_ground_truth,
 )
-from torch_awft.mesh import load_mesh
-from torch_awft.precompute import precompute
+from torch_awft.geometry.mesh import load_mesh
+from torch_awft.geometry.precompute import precompute
 
 log = logging.getLogger("saliency_psb")
 

@@ -37,7 +37,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from torch_awft import BasesCache, load_config, precompute
-from torch_awft.collection import local_client, precompute_collection
+from torch_awft.parallel.collection import local_client, precompute_collection
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

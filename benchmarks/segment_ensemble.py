@@ -21,8 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torch_awft.apps.segmentation import KMeansEnsemble, prepare_features  # noqa: E402
-from torch_awft.descriptors import compute_descriptor  # noqa: E402
-from torch_awft.mesh import load_mesh  # noqa: E402
+from torch_awft.geometry.mesh import load_mesh  # noqa: E402
+from torch_awft.nn.descriptors import compute_descriptor  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,7 @@
 For the eight PSB categories of the AWFT paper's Table 1 (``$AWFT_DATA_ROOT/PSB/categories.json``)
 each model is segmented by the probabilistic consensus clustering of
 :mod:`torch_awft.apps.segmentation` on HKS, WKS, GPS, WFT and AWFT features
-(:func:`torch_awft.descriptors.compute_descriptor`), and scored against every human segmentation
+(:func:`torch_awft.nn.descriptors.compute_descriptor`), and scored against every human segmentation
 of the model with :mod:`torch_awft.eval.segmentation` (Fidelity/Goodness, protocols §1.3; Cut
 Discrepancy, Hamming, Rand index, GCE/LCE, §1.4).
 
@@ -171,7 +171,7 @@ def load_humans(root: Path, model: int, n_faces: int) -> list[np.ndarray]:
 
 
 def _preset(feature: str, settings: dict[str, Any]):
-    from torch_awft.descriptors import PRESETS
+    from torch_awft.nn.descriptors import PRESETS
 
     if feature == "awft":
         return PRESETS["segmentation"]
@@ -184,7 +184,7 @@ def _preset(feature: str, settings: dict[str, Any]):
 
 def features_of(mesh, feature: str, settings: dict[str, Any]) -> tuple[np.ndarray, float]:
     """Scaled features ``(N, D)`` of one mesh and the descriptor time in seconds."""
-    from torch_awft.descriptors import compute_descriptor
+    from torch_awft.nn.descriptors import compute_descriptor
 
     t0 = time.perf_counter()
     desc, _ = compute_descriptor(mesh, _preset(feature, settings), frames=settings["frames"],
@@ -220,8 +220,8 @@ def _blank(category: str, model: int, feature: str) -> dict[str, Any]:
 def run_model(category: str, model: int, settings: dict[str, Any]) -> list[dict[str, Any]]:
     """Every requested feature (and the human baseline) on one model; one row each."""
     _limit_threads()
-    from torch_awft.laplacian import lumped_mass
-    from torch_awft.mesh import load_mesh
+    from torch_awft.geometry.laplacian import lumped_mass
+    from torch_awft.geometry.mesh import load_mesh
 
     root, out = Path(settings["data_root"]), Path(settings["out"])
     rows = []

@@ -1,6 +1,6 @@
 """Benchmark of the AWFT transform: the O(N·K²) batched form vs the literal N×N form (spec §10).
 
-Times :func:`torch_awft.transform.total_weighted_power` at the paper's AWFT sizes (N = 6890,
+Times :func:`torch_awft.nn.transform.total_weighted_power` at the paper's AWFT sizes (N = 6890,
 K = 200, O = 9 operators, T = 2 scales, F = 5 functions) in float32 and float64, and, in the
 same run, the literal N×N computation of spec §10 (T̂ = diag(ĝ)Φᵀ, diag(T̂ᵀT̂), Γ = ΦT̂,
 M = ((ρ(Φ∘f)ᵀ)A)Γ, TWP, normalisation) for one (τ, operator) block of F functions, against the
@@ -24,7 +24,7 @@ import time
 
 import torch
 
-from torch_awft.transform import heat_window, total_weighted_power
+from torch_awft.nn.transform import heat_window, total_weighted_power
 
 
 def make_inputs(n: int, k: int, n_ops: int, n_funcs: int, seed: int = 0):

@@ -5,29 +5,39 @@ Geometry core (numpy/scipy, no torch import): :func:`load_mesh` → :func:`preco
 so that ``import torch_awft`` stays light for the geometry core.
 """
 
-from torch_awft.bases import OperatorConfig, SpectralBases, canonical_config
-from torch_awft.cache import BasesCache
-from torch_awft.collection import CollectionReport, ShapeRecord, precompute_collection
-from torch_awft.config import PrecomputeConfig, load_config
-from torch_awft.curvature import PrincipalCurvature, principal_curvature
-from torch_awft.eigen import eigenpairs, eigenpairs_many
+from torch_awft import _compat
 from torch_awft.errors import CacheError, ConfigError, MeshError, SolverError, TorchAWFTError
-from torch_awft.functions import FUNCTION_NAMES, input_functions
-from torch_awft.mesh import Mesh, MeshReport, MeshWarning, load_mesh, orient_faces, validate_mesh
-from torch_awft.precompute import operator_configs, precompute
+from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig, load_config
+from torch_awft.geometry.curvature import PrincipalCurvature, principal_curvature
+from torch_awft.geometry.eigen import eigenpairs, eigenpairs_many
+from torch_awft.geometry.functions import FUNCTION_NAMES, input_functions
+from torch_awft.geometry.mesh import (
+    Mesh,
+    MeshReport,
+    MeshWarning,
+    load_mesh,
+    orient_faces,
+    validate_mesh,
+)
+from torch_awft.geometry.precompute import operator_configs, precompute
+from torch_awft.parallel.collection import CollectionReport, ShapeRecord, precompute_collection
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+_compat.install()
 
 _LAZY = {
-    "AWFTLayer": "torch_awft.layer",
-    "BatchedBases": "torch_awft.layer",
-    "collate_bases": "torch_awft.layer",
-    "collate_functions": "torch_awft.layer",
-    "split_batch": "torch_awft.layer",
-    "from_pyg": "torch_awft.pyg",
-    "compute_descriptor": "torch_awft.descriptors",
-    "PRESETS": "torch_awft.descriptors",
-    "DescriptorHead": "torch_awft.heads",
+    "AWFTLayer": "torch_awft.nn.layer",
+    "BatchedBases": "torch_awft.nn.layer",
+    "collate_bases": "torch_awft.nn.layer",
+    "collate_functions": "torch_awft.nn.layer",
+    "split_batch": "torch_awft.nn.layer",
+    "from_pyg": "torch_awft.nn.pyg",
+    "compute_descriptor": "torch_awft.nn.descriptors",
+    "PRESETS": "torch_awft.nn.descriptors",
+    "DescriptorHead": "torch_awft.nn.heads",
     "SyntheticHumans": "torch_awft.data",
     "FaustRegistrations": "torch_awft.data",
     "FaustR": "torch_awft.data",

@@ -1,4 +1,4 @@
-"""Train a learned functional-map network (:class:`torch_awft.fmap_net.FmapNet`) on AWFT
+"""Train a learned functional-map network (:class:`torch_awft.nn.fmap_net.FmapNet`) on AWFT
 channels, and evaluate a checkpoint on FAUST_r test pairs.  CPU, one process.
 
 Run::
@@ -14,24 +14,24 @@ What it does
 1. One dataset (``dataset: faust_r | synthetic``) and two disjoint lists of its shapes:
    ``shapes.train`` and ``shapes.val`` (FAUST_r default: train split ids 0–69 and 70–79; the
    test shapes 80–99 are never read during training).
-2. Per shape, once: the input descriptors of ``method`` (:func:`~torch_awft.correspondence.
+2. Per shape, once: the input descriptors of ``method`` (:func:`~torch_awft.apps.correspondence.
    describe_samples`, e.g. ``awft`` = the untrained 80-channel paper AWFT) from bases served
    by the precompute cache, and the first ``model.k_diffusion`` isotropic eigenpairs.
 3. Each step takes one ordered training pair (X, Y) (a seeded random subset of all ordered
    pairs each epoch), computes the features of both shapes, ``C_xy`` (and ``C_yx`` with
    ``train.bidirectional``) with the functional-map layer, and the loss:
    ``supervised`` ``‖C − C_gt‖²`` (ground truth from the ``vts`` rows,
-   :func:`~torch_awft.fmap_net.ground_truth_fmap`) or ``unsupervised`` (orthogonality +
+   :func:`~torch_awft.nn.fmap_net.ground_truth_fmap`) or ``unsupervised`` (orthogonality +
    Laplacian commutativity + bijectivity, no ground truth).  AdamW, cosine learning rate.
 4. After each epoch: validation on ``val.n_pairs`` ordered pairs of the validation shapes:
-   point map X → Y (:func:`~torch_awft.fmap_net.point_map_from_fmap`) scored on the ``vts``
+   point map X → Y (:func:`~torch_awft.nn.fmap_net.point_map_from_fmap`) scored on the ``vts``
    rows by the Euclidean distance on Y divided by √area(Y) (a cheap proxy of the geodesic
    error, used for checkpoint selection), and ``‖C_xy − C_gt‖²``.  Epoch 0 is the
    initialised network.
 
 Outputs in ``OUT``: ``config.yaml`` (resolved), ``metrics.jsonl`` (one record per epoch),
 ``last.pt`` (every epoch) and ``best.pt`` (lowest validation error), both written atomically
-and loadable with ``weights_only=True`` / :func:`torch_awft.fmap_net.load_fmap_checkpoint`
+and loadable with ``weights_only=True`` / :func:`torch_awft.nn.fmap_net.load_fmap_checkpoint`
 (keys ``kind="fmap_net"``, ``format``, ``model_config``, ``model_state``,
 ``optimizer_state``, ``epoch``, ``step``, ``rng``, ``config``, ``metrics``, ``best``), and
 ``train.log``.  ``--resume`` restores the model, optimiser, step counter and the torch and
@@ -39,7 +39,7 @@ numpy generators, so a resumed run ends with the same weights as an uninterrupte
 thread count).
 
 ``--evaluate CKPT`` describes the FAUST_r test shapes, matches the ``80-99`` pairs with
-:func:`~torch_awft.fmap_net.learned_point_map` and writes ``OUT/eval.json``: mean geodesic
+:func:`~torch_awft.nn.fmap_net.learned_point_map` and writes ``OUT/eval.json``: mean geodesic
 error on the ``vts`` rows (heat method, normalised by √area(Y)), the fraction of rows within
 0.05 / 0.10, and seconds per pair of the learned matching (descriptors excluded, reported
 separately per shape).
@@ -69,7 +69,7 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
 
 from torch_awft._atomic import atomic_write  # noqa: E402
 from torch_awft.errors import ConfigError  # noqa: E402
-from training._common import (  # noqa: E402
+from torch_awft.training.common import (  # noqa: E402
     atomic_text,
     atomic_torch,
     attach_log_file,
@@ -100,7 +100,7 @@ DEFAULTS: dict[str, Any] = {
     "out": None,  # output folder (default out/train_fmap/<config name>)
     "seed": 0,
     "threads": None,  # torch.set_num_threads (None: torch's default)
-    "method": "awft",  # input descriptor method of torch_awft.correspondence
+    "method": "awft",  # input descriptor method of torch_awft.apps.correspondence
     "frames": "aligned",  # aligned | reference
     "synthetic": {"n_subjects": 2, "n_poses": 3, "resolution": 1, "seed": 0, "pose_scale": 1.0},
     "shapes": {  # dataset indices: "a-b" (inclusive) or a list
@@ -154,7 +154,7 @@ def load_fmap_config(
 def _validate(cfg: Mapping[str, Any], where: str) -> None:
     bad = functools.partial(invalid_value, cfg, where)
 
-    from torch_awft.correspondence import BASE_METHODS
+    from torch_awft.apps.correspondence import BASE_METHODS
 
     if cfg["dataset"] not in _DATASETS:
         raise bad("dataset", f"one of {_DATASETS}")
@@ -232,7 +232,7 @@ class FmapShape:
 
 def make_dataset(cfg: Mapping[str, Any], split: str = "train"):
     """The configured dataset, with lazy bases (the ``paper-awft`` operators) via the cache."""
-    from torch_awft.descriptors import preset_config
+    from torch_awft.nn.descriptors import preset_config
 
     cache = resolve_cache(cfg["cache"])
     kw = {"cache": None if cache is None else str(cache),
@@ -248,7 +248,7 @@ def make_dataset(cfg: Mapping[str, Any], split: str = "train"):
 
 def _input_key(sample: Any, cfg: Mapping[str, Any]) -> str:
     """Content key of one shape's cached inputs (mesh bytes, method, frames, K_d, code)."""
-    from torch_awft.cache import cache_key
+    from torch_awft.geometry.cache import cache_key
 
     params = {"what": "fmap-net-input", "version": 1, "method": cfg["method"],
               "frames": cfg["frames"], "k_diffusion": int(cfg["model"]["k_diffusion"]),
@@ -278,7 +278,7 @@ def prepare_shapes(dataset: Any, indices: Sequence[int], cfg: Mapping[str, Any],
     """
     from tqdm import tqdm
 
-    from torch_awft.correspondence import describe_samples
+    from torch_awft.apps.correspondence import describe_samples
 
     kd = int(cfg["model"]["k_diffusion"])
     cache = resolve_cache(cfg["cache"])
@@ -320,8 +320,8 @@ def prepare_shapes(dataset: Any, indices: Sequence[int], cfg: Mapping[str, Any],
 
 
 def build_model(cfg: Mapping[str, Any], in_channels: int):
-    """The :class:`~torch_awft.fmap_net.FmapNet` of a config."""
-    from torch_awft.fmap_net import FmapNet
+    """The :class:`~torch_awft.nn.fmap_net.FmapNet` of a config."""
+    from torch_awft.nn.fmap_net import FmapNet
 
     m = cfg["model"]
     return FmapNet(in_channels, out_channels=m["out_channels"], width=m["width"],
@@ -331,14 +331,14 @@ def build_model(cfg: Mapping[str, Any], in_channels: int):
 
 
 def _gt_fmap(x: FmapShape, y: FmapShape, k: int) -> torch.Tensor:
-    from torch_awft.fmap_net import ground_truth_fmap
+    from torch_awft.nn.fmap_net import ground_truth_fmap
 
     return ground_truth_fmap(x.evecs[:, :k], y.evecs[:, :k], y.mass, x.vts, y.vts)
 
 
 def pair_loss(model, x: FmapShape, y: FmapShape, tc: Mapping[str, Any]):
     """Loss of one ordered pair and its parts (floats)."""
-    from torch_awft.fmap_net import fmap_supervised_loss, fmap_unsupervised_loss
+    from torch_awft.nn.fmap_net import fmap_supervised_loss, fmap_unsupervised_loss
 
     fx = model.features(x.desc, x.evecs, x.evals, x.mass)
     fy = model.features(y.desc, y.evecs, y.evals, y.mass)
@@ -360,7 +360,7 @@ def pair_loss(model, x: FmapShape, y: FmapShape, tc: Mapping[str, Any]):
 @torch.no_grad()
 def validate(model, shapes: Mapping[int, FmapShape], pairs: Sequence[tuple[int, int]]):
     """Mean Euclidean point-map error / √area on the vts rows, and ‖C_xy − C_gt‖²."""
-    from torch_awft.fmap_net import point_map_from_fmap
+    from torch_awft.nn.fmap_net import point_map_from_fmap
 
     was = model.training
     model.eval()
@@ -457,7 +457,7 @@ def train(
 
 
 def _checkpoint(cfg, model, opt, rng, epoch, step, metrics, best) -> dict[str, Any]:
-    from torch_awft.fmap_net import CHECKPOINT_FORMAT
+    from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
 
     return {
         "kind": "fmap_net",
@@ -477,7 +477,7 @@ def _checkpoint(cfg, model, opt, rng, epoch, step, metrics, best) -> dict[str, A
 def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start):
     from tqdm import tqdm
 
-    from torch_awft.fmap_net import CHECKPOINT_FORMAT
+    from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
 
     tc = cfg["train"]
     atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
@@ -604,11 +604,11 @@ def evaluate(checkpoint: str | os.PathLike, *, data_root: Any = None, cache: Any
     """
     from tqdm import tqdm
 
-    from torch_awft.correspondence import describe_samples
+    from torch_awft.apps.correspondence import describe_samples
     from torch_awft.data.faust_r import FaustR
-    from torch_awft.descriptors import preset_config
     from torch_awft.eval.geodesics import GeodesicSolver
-    from torch_awft.fmap_net import learned_point_map, load_fmap_checkpoint
+    from torch_awft.nn.descriptors import preset_config
+    from torch_awft.nn.fmap_net import learned_point_map, load_fmap_checkpoint
 
     model = load_fmap_checkpoint(checkpoint)
     cache_dir = resolve_cache(cache)

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from torch_awft import load_mesh
-from torch_awft.descriptors import compute_descriptor, preset_config
-from torch_awft.precompute import precompute
+from torch_awft.geometry.precompute import precompute
+from torch_awft.nn.descriptors import compute_descriptor, preset_config
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_cli_describe_reproduces_compute_awftdesc(ref, pipeline, tmp_path):
     """``torch-awft describe MESH --preset paper-awft --frames reference`` on a .mat shape."""
     import scipy.io
 
-    from torch_awft.cli import main
+    from torch_awft.cli.main import main
 
     _, _, cache = pipeline
     m = ref["mesh"]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from torch_awft.curvature import principal_curvature
-from torch_awft.frames import face_directions, face_frames
-from torch_awft.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
+from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.frames import face_directions, face_frames
+from torch_awft.geometry.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
 
 ANISO = [(a, t) for a in (100, 300) for t in (45, 90, 135, 180)]
 

@@ -1,13 +1,13 @@
 """Salient points from the AWFT (Melzi et al. 2016 §5.2; protocols §2.1), and classical baselines.
 
 Layer 5: numpy/scipy for the detection, torch only inside :func:`saliency_maps` (through
-:func:`torch_awft.transform.total_weighted_power`), matplotlib only inside
+:func:`torch_awft.nn.transform.total_weighted_power`), matplotlib only inside
 :func:`render_saliency`.
 
 Pipeline (defaults first; every "open choice" of protocols §2.1 is a keyword):
 
 1. Input function ``f = log(|H| + ε)``, ``H`` the mean curvature of
-   :func:`~torch_awft.curvature.principal_curvature` (smoothing 10), ``ε = 1e-3·mean|H|``
+   :func:`~torch_awft.geometry.curvature.principal_curvature` (smoothing 10), ``ε = 1e-3·mean|H|``
    (``log_eps``). ``negative="abs"`` takes ``|H|`` (default, so concave points are as salient as
    convex ones); ``negative="clip"`` uses ``max(H, 0)`` (concave and flat points get ``log ε``).
    Caveat (our finding, not in the protocol): the TWP of a locally constant f is ∝ f², and
@@ -67,10 +67,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._atomic import atomic_write
-from torch_awft.bases import SpectralBases
-from torch_awft.curvature import principal_curvature
 from torch_awft.eval.saliency import MeshGeodesics
-from torch_awft.mesh import Mesh, load_mesh
+from torch_awft.geometry.bases import SpectralBases
+from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.mesh import Mesh, load_mesh
 
 __all__ = [
     "BASELINES",
@@ -159,7 +159,7 @@ def saliency_function(
         a locally constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f)
         get the highest power, with ``"eps"`` the most curved ones (see the module docstring).
     curvature_mode : {"robust", "reference"}
-        Passed to :func:`~torch_awft.curvature.principal_curvature` (on the oriented faces).
+        Passed to :func:`~torch_awft.geometry.curvature.principal_curvature` (oriented faces).
     """
     m = _as_mesh(mesh)
     h = principal_curvature(m.vertices, m.faces_oriented, smoothing, curvature_mode).mean
@@ -244,7 +244,7 @@ def saliency_maps(
     """The TWP maps ``P_{αθτ}`` (protocols §2.1), ``(N, M) float64``, each of unit L2 norm.
 
     Column order is that of :func:`map_specs` (τ-major, then operator); with the paper's
-    settings M = 60. Computed with :func:`torch_awft.transform.total_weighted_power` in the
+    settings M = 60. Computed with :func:`torch_awft.nn.transform.total_weighted_power` in the
     dtype of ``bases.evecs`` (vertex-chunked: no N×N temporary).
 
     Parameters
@@ -260,7 +260,7 @@ def saliency_maps(
     """
     import torch
 
-    from torch_awft.transform import total_weighted_power
+    from torch_awft.nn.transform import total_weighted_power
 
     m = _as_mesh(mesh)
     if bases.n_vertices != m.n_vertices:
@@ -898,7 +898,7 @@ def _bases_for(
     eigen_method: str,
     frames: str,
 ) -> SpectralBases:
-    from torch_awft.precompute import precompute
+    from torch_awft.geometry.precompute import precompute
 
     if method == "awft":
         return precompute(
@@ -948,8 +948,8 @@ def detect_salient_points(
     mesh : Mesh, path or ``(vertices (N,3), faces (F,3))``
     bases : SpectralBases, optional
         Precomputed bases with the isotropic operator and every ``(α, θ)``; computed with
-        :func:`~torch_awft.precompute.precompute` (``k``, ``cache``, ``jobs``, ``eigen_method``,
-        ``frames``) when omitted.
+        :func:`~torch_awft.geometry.precompute.precompute` (``k``, ``cache``, ``jobs``,
+        ``eigen_method``, ``frames``) when omitted.
     setting : {"awft", "awft2"}
         NMS radius 0.03 or 0.06 of the geodesic diameter (``nms_radius`` overrides it).
     method : {"awft", "wft"}
@@ -1074,7 +1074,7 @@ def classical_saliency(
         h = principal_curvature(m.vertices, m.faces_oriented, smoothing, "robust").mean
         return np.abs(h), None
     if method == "hks":
-        from torch_awft.functions import hks
+        from torch_awft.geometry.functions import hks
 
         s = hks(bases.evals[iso], bases.evecs[iso], [hks_time], mass=bases.mass, n_eig=None)
         return s[:, 0], None
@@ -1274,7 +1274,7 @@ def render_saliency(
 
 
 # --------------------------------------------------------------------------------------------
-# CLI body (wired into torch_awft.cli by its owner)
+# CLI body (wired into torch_awft.cli.main by its owner)
 # --------------------------------------------------------------------------------------------
 
 

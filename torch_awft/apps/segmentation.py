@@ -1,7 +1,7 @@
 """Probabilistic consensus segmentation of a mesh from per-vertex features (protocols §1.1–§1.2).
 
 numpy/scipy only: no torch anywhere in the algorithm (the descriptors it consumes may come from
-the torch side, :func:`torch_awft.descriptors.compute_descriptor`, as plain numpy arrays).
+the torch side, :func:`torch_awft.nn.descriptors.compute_descriptor`, as plain numpy arrays).
 
 The method is the consensus clustering of Rodolà, Rota Bulò, Cremers (SGP/CGF 2014), the ℓ2
 member of the probabilistic evidence-accumulation family (Lourenço et al., Machine Learning
@@ -35,11 +35,11 @@ Entry points
     assignments, objective history).
 :func:`segment_mesh`
     Mesh + descriptor preset → :class:`SegmentationResult` (calls
-    :func:`torch_awft.descriptors.compute_descriptor`, then the two functions above).
+    :func:`torch_awft.nn.descriptors.compute_descriptor`, then the two functions above).
 :func:`render_segmentation`
     A PNG of a segmented mesh (matplotlib's Agg canvas, imported lazily).
 :func:`add_segment_arguments`, :func:`run_segment`
-    The ``torch-awft segment`` subcommand (arguments and body; wired in :mod:`torch_awft.cli`).
+    The ``torch-awft segment`` subcommand (arguments and body; wired in :mod:`torch_awft.cli.main`).
 
 Vertex → face labels
 --------------------
@@ -1085,9 +1085,9 @@ def segment_mesh(
 
     Parameters
     ----------
-    mesh : :class:`torch_awft.mesh.Mesh` or anything :func:`torch_awft.mesh.load_mesh` takes
+    mesh : :class:`~torch_awft.geometry.mesh.Mesh` or anything :func:`~torch_awft.load_mesh` takes
     n_segments : K
-    preset : a :func:`torch_awft.descriptors.compute_descriptor` preset: ``"segmentation"``
+    preset : a :func:`torch_awft.nn.descriptors.compute_descriptor` preset: ``"segmentation"``
         (AWFT, default), ``"hks"``, ``"wks"``, ``"gps"``, ``"wft"``
     frames, cache : passed to ``compute_descriptor``
     scaling, max_columns : passed to :func:`prepare_features`
@@ -1099,9 +1099,9 @@ def segment_mesh(
     -------
     SegmentationResult, with ``params["preset"]`` and ``params["channels"]`` added.
     """
-    from torch_awft.descriptors import compute_descriptor  # torch side, imported on use
-    from torch_awft.laplacian import lumped_mass
-    from torch_awft.mesh import Mesh, load_mesh
+    from torch_awft.geometry.laplacian import lumped_mass
+    from torch_awft.geometry.mesh import Mesh, load_mesh
+    from torch_awft.nn.descriptors import compute_descriptor  # torch side, imported on use
 
     if not isinstance(mesh, Mesh):
         mesh = load_mesh(*mesh) if isinstance(mesh, tuple) else load_mesh(mesh)
@@ -1204,7 +1204,7 @@ def render_segmentation(
 
 
 # --------------------------------------------------------------------------------------------
-# Command line (``torch-awft segment``); the parser lives in torch_awft.cli
+# Command line (``torch-awft segment``); the parser lives in torch_awft.cli.main
 # --------------------------------------------------------------------------------------------
 
 
@@ -1250,7 +1250,7 @@ def run_segment(args: Any) -> int:
 
     from torch_awft.errors import TorchAWFTError
     from torch_awft.eval.segmentation import evaluate_segmentation, read_seg, target_n_segments
-    from torch_awft.mesh import load_mesh
+    from torch_awft.geometry.mesh import load_mesh
 
     if args.eval and len(args.meshes) != 1:
         print("error: --eval needs exactly one mesh", file=sys.stderr)

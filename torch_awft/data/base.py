@@ -30,11 +30,11 @@ from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
 from torch_awft._atomic import atomic_write
-from torch_awft.bases import SpectralBases
-from torch_awft.cache import BasesCache
-from torch_awft.config import PrecomputeConfig
 from torch_awft.errors import TorchAWFTError
-from torch_awft.mesh import Mesh
+from torch_awft.geometry.bases import SpectralBases
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import Mesh
 
 __all__ = [
     "DATA_ROOT_ENV",
@@ -312,7 +312,7 @@ class LazyBases:
         self.cache = cache
 
     def __call__(self, mesh: Mesh) -> SpectralBases:
-        from torch_awft.precompute import precompute
+        from torch_awft.geometry.precompute import precompute
 
         return precompute(mesh, config=self.config, cache=self.cache)
 

@@ -25,8 +25,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from torch_awft.cache import BasesCache
-from torch_awft.config import PrecomputeConfig
 from torch_awft.data.base import (
     DatasetNotFoundError,
     ShapeDataset,
@@ -43,7 +41,9 @@ from torch_awft.data.symmetry import (
     fit_symmetry_plane,
     involution_fraction,
 )
-from torch_awft.mesh import load_mesh
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import load_mesh
 
 __all__ = [
     "FAUST_N_VERTICES",

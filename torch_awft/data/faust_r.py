@@ -29,8 +29,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from torch_awft.cache import BasesCache
-from torch_awft.config import PrecomputeConfig
 from torch_awft.data.base import (
     DatasetNotFoundError,
     ShapeDataset,
@@ -41,7 +39,9 @@ from torch_awft.data.base import (
     resolve_root,
     rows_to_vertex_map,
 )
-from torch_awft.mesh import load_mesh
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import load_mesh
 
 __all__ = ["FaustR", "read_pair_list"]
 

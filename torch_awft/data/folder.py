@@ -10,8 +10,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from torch_awft.cache import BasesCache
-from torch_awft.config import PrecomputeConfig
 from torch_awft.data.base import (
     ShapeDataset,
     ShapeSample,
@@ -19,7 +17,9 @@ from torch_awft.data.base import (
     rows_to_vertex_map,
 )
 from torch_awft.errors import TorchAWFTError
-from torch_awft.mesh import load_mesh
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import load_mesh
 
 __all__ = ["MeshFolder"]
 

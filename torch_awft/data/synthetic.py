@@ -47,10 +47,10 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from torch_awft.cache import BasesCache
-from torch_awft.config import PrecomputeConfig
 from torch_awft.data.base import ShapeDataset, ShapeSample
-from torch_awft.mesh import load_mesh
+from torch_awft.geometry.cache import BasesCache
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import load_mesh
 
 __all__ = [
     "BONES",

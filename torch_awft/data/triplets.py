@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import dijkstra
 
 from torch_awft.data.base import ShapeDataset, ShapePair, make_pair
-from torch_awft.mesh import Mesh
+from torch_awft.geometry.mesh import Mesh
 
 __all__ = [
     "EdgeGeodesics",

@@ -1,0 +1,92 @@
+"""Lumped mass and (anisotropic) stiffness matrices (spec §7).
+
+Layer 2 (numpy/scipy only).  Sign convention of the authors' code: the stiffness ``W`` is
+**negative semidefinite** (off-diagonals ``+½ cot`` in the isotropic case, ``W·1 = 0``); the
+eigenproblem is ``W φ = μ A φ`` with ``μ ≤ 0`` and ``λ = |μ|``.
+
+``W(α, θ)`` is minus the P1 finite-element stiffness with the gradient-space tensor
+``H∇ = umax umaxᵀ / (1 + α) + umin uminᵀ`` per face, i.e. diffusion damped by ``1/(1+α)``
+along the (rotated) maximum-curvature direction.  In the code's edge-space form
+``H_t = umin uminᵀ / (1 + α) + umax umaxᵀ`` (spec §7, §12 item 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from torch_awft.geometry.frames import FaceFrames
+
+__all__ = ["anisotropic_stiffness", "cotangent_stiffness", "face_areas", "lumped_mass"]
+
+_EPS = np.finfo(np.float64).eps
+
+
+def face_areas(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
+    """Triangle areas ``½‖(v_c − v_a) × (v_b − v_a)‖``, (F,) float64."""
+    v = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(v[:, 2] - v[:, 0], v[:, 1] - v[:, 0]), axis=1)
+
+
+def lumped_mass(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
+    """Lumped barycentric mass: a third of each incident triangle's area, (N,) float64."""
+    third = np.repeat(face_areas(vertices, faces) / 3.0, 3)
+    return np.bincount(faces.ravel(), weights=third, minlength=vertices.shape[0])
+
+
+def _stiffness(vertices: NDArray, faces: NDArray, tensors: NDArray | None) -> sp.csr_matrix:
+    """Assemble W from per-face edge-space tensors ``(F, 3, 3)`` (None: the identity)."""
+    n = vertices.shape[0]
+    corners = vertices[faces]  # (F, 3, 3): corner, xyz
+    # unit edge leaving corner c towards c+1 and towards c+2; interior angle at c
+    fwd = np.roll(corners, -1, axis=1) - corners
+    bwd = np.roll(corners, -2, axis=1) - corners
+    fwd /= np.maximum(np.linalg.norm(fwd, axis=2, keepdims=True), _EPS)
+    bwd /= np.maximum(np.linalg.norm(bwd, axis=2, keepdims=True), _EPS)
+    angle = np.arccos(np.clip((fwd * bwd).sum(axis=2), -1.0, 1.0))  # (F, 3)
+    sin, cot = np.sin(angle), 1.0 / np.tan(angle)
+    # unit edge opposite corner c, oriented c+1 → c+2
+    opposite = np.roll(fwd, -1, axis=1)
+    h_opp = opposite if tensors is None else np.einsum("fij,fcj->fci", tensors, opposite)
+
+    rows, cols, vals = [], [], []
+    for c in range(3):  # the three cyclic rotations (i1, i2, i3) of each face
+        c2, c3 = (c + 1) % 3, (c + 2) % 3
+        i1, i2 = faces[:, c], faces[:, c2]
+        off = -0.5 * (h_opp[:, c] * opposite[:, c2]).sum(axis=1) / sin[:, c3]
+        diag = -0.5 * (h_opp[:, c] * opposite[:, c]).sum(axis=1) * (cot[:, c2] + cot[:, c3])
+        rows += [i1, i2, i1]
+        cols += [i2, i1, i1]
+        vals += [off, off, diag]
+    w = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    )
+    return w.tocsr()
+
+
+def cotangent_stiffness(vertices: NDArray, faces: NDArray) -> sp.csr_matrix:
+    """Isotropic stiffness (α = 0): the cotangent matrix, (N, N) csr float64, NSD.
+
+    ``W_ij = ½ (cot α_ij + cot β_ij)`` for an edge, ``W_ii = −Σ_j W_ij`` (up to rounding).
+    """
+    return _stiffness(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), None)
+
+
+def anisotropic_stiffness(
+    vertices: NDArray, faces: NDArray, frames: FaceFrames, alpha: float
+) -> sp.csr_matrix:
+    """Anisotropic stiffness ``W(α, θ)`` for rotated face frames, (N, N) csr float64, NSD.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64
+    faces : (F, 3) int64, the faces the frames were built on
+    frames : FaceFrames (already rotated by θ)
+    alpha : float ≥ 0, anisotropy; ``1/(1+α)`` is the edge-space weight on ``umin``.
+    """
+    umin, umax = frames.umin, frames.umax
+    tensors = (umin[:, :, None] * umin[:, None, :]) / (1.0 + alpha) + (
+        umax[:, :, None] * umax[:, None, :]
+    )
+    return _stiffness(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), tensors)

@@ -1,0 +1,203 @@
+"""The precompute stage: mesh → curvature → frames → W(α, θ) → eigenpairs → SpectralBases.
+
+Layer 2 (numpy/scipy only).  :func:`precompute` is the public entry point; with a ``cache`` it
+first looks up a content-addressed entry (:mod:`torch_awft.geometry.cache`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.geometry.cache import BasesCache, cache_key
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.eigen import eigenpairs_many
+from torch_awft.geometry.frames import face_directions, face_frames
+from torch_awft.geometry.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
+from torch_awft.geometry.mesh import Mesh, load_mesh
+
+__all__ = ["key_params", "operator_configs", "precompute", "stiffness_matrices"]
+
+log = logging.getLogger(__name__)
+MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
+
+
+def operator_configs(
+    alphas: Iterable[float], thetas: Iterable[float], include_isotropic: bool = True
+) -> list[OperatorConfig]:
+    """Distinct operators, isotropic first, then θ-major / α-minor (the authors' order).
+
+    θ in radians; θ and θ+π, and every θ at α = 0, are the same operator and appear once.
+    """
+    out: list[OperatorConfig] = []
+    candidates = [(0.0, 0.0)] if include_isotropic else []
+    candidates += [(a, t) for t in thetas for a in alphas]
+    for a, t in candidates:
+        c = canonical_config(a, t)
+        if not any(c.alpha == d.alpha and abs(c.theta - d.theta) < 1e-9 for d in out):
+            out.append(c)
+    if not out:
+        raise ValueError("no operator requested (empty alphas/thetas and no isotropic)")
+    return out
+
+
+def key_params(
+    configs: Sequence[OperatorConfig], frames: str, smoothing: int, sigma: float
+) -> dict[str, Any]:
+    """The parameters that enter the cache key: everything that changes the result except K.
+
+    Shared by :func:`precompute` and :mod:`torch_awft.parallel.collection`, so both address the same
+    cache entries.
+    """
+    return {
+        "configs": [[c.alpha, round(c.theta, 12)] for c in configs],
+        "frames": frames,
+        "smoothing": smoothing,
+        "sigma": sigma,
+    }
+
+
+def _as_mesh(mesh: MeshLike) -> Mesh:
+    if isinstance(mesh, Mesh):
+        return mesh
+    if isinstance(mesh, tuple) and len(mesh) == 2:
+        return load_mesh(mesh[0], mesh[1])
+    return load_mesh(mesh)
+
+
+def stiffness_matrices(
+    mesh: Mesh, configs: Sequence[OperatorConfig], frames: str = "aligned", smoothing: int = 10
+) -> list[Any]:
+    """W(α, θ) for each config, on the mesh's consistently oriented faces, (N, N) csr each."""
+    v, f = mesh.vertices, mesh.faces_oriented
+    out = []
+    directions = curvature = None
+    for c in configs:
+        if c.isotropic:
+            out.append(cotangent_stiffness(v, f))
+            continue
+        if directions is None:
+            mode = "reference" if frames == "reference" else "robust"
+            curvature = principal_curvature(v, f, smoothing=smoothing, mode=mode)
+            directions = face_directions(v, f, curvature, frames)  # type: ignore[arg-type]
+        fr = face_frames(v, f, curvature, c.theta, frames, directions)  # type: ignore[arg-type]
+        out.append(anisotropic_stiffness(v, f, fr, c.alpha))
+    return out
+
+
+def assemble_bases(
+    mass: np.ndarray,
+    configs: Sequence[OperatorConfig],
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+    source: str | None,
+    key: str,
+    params: dict[str, Any],
+    k: int,
+    eigen_method: str,
+    seconds_operators: float,
+    seconds_eigen: float,
+    **extra_meta: Any,
+) -> SpectralBases:
+    """Stack per-operator ``(evals (K,), evecs (N, K))`` into bases with the cache's meta.
+
+    The one place the entry's metadata is written, so the in-process and the collection
+    paths store the same keys.
+    """
+    meta = {
+        "source": source,
+        "key": key,
+        **params,
+        "k": k,
+        "eigen_method": eigen_method,
+        "seconds_operators": round(seconds_operators, 4),
+        "seconds_eigen": round(seconds_eigen, 4),
+        **extra_meta,
+    }
+    evals = np.stack([p[0] for p in pairs])
+    evecs = np.stack([p[1] for p in pairs])
+    return SpectralBases(mass, float(mass.sum()), list(configs), evals, evecs, meta)
+
+
+def precompute(
+    mesh: MeshLike,
+    alphas: Iterable[float] = (100.0, 300.0),
+    thetas: Iterable[float] = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4),
+    k: int = 200,
+    frames: str = "aligned",
+    include_isotropic: bool = True,
+    *,
+    smoothing: int = 10,
+    sigma: float = -1e-5,
+    eigen_method: str = "auto",
+    jobs: int = 1,
+    cache: BasesCache | str | os.PathLike | None = None,
+    config: PrecomputeConfig | None = None,
+) -> SpectralBases:
+    """Spectral bases of the isotropic and anisotropic Laplacians of one mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh, path to a mesh file, or ``(vertices (N,3), faces (F,3))``
+    alphas : anisotropy values α (0 = isotropic)
+    thetas : frame rotations θ in **radians**
+    k : eigenpairs per operator
+    frames : "aligned" (sign-robust, default) or "reference" (the authors' exact frames)
+    include_isotropic : put the isotropic operator ``(0, 0)`` first
+    smoothing, sigma, eigen_method : curvature smoothing passes, eigen-solve shift and method
+    jobs : worker processes for independent operators (1 = in-process)
+    cache : a :class:`BasesCache` or a folder; looked up first, written after computing
+    config : a :class:`PrecomputeConfig`; when given it overrides the keyword values above
+        (θ from ``thetas_deg``)
+
+    Returns
+    -------
+    SpectralBases
+        ``mass (N,)``, ``evals (O, K)``, ``evecs (O, N, K)`` float64 (the cache's dtype when it
+        is served from or written to a cache), ``configs`` as from :func:`operator_configs`.
+    """
+    if config is not None:
+        alphas, thetas, k = config.alphas, config.thetas, config.k
+        frames, include_isotropic = config.frames, config.include_isotropic
+        smoothing, sigma, eigen_method = config.smoothing, config.sigma, config.eigen_method
+        if cache is not None and not isinstance(cache, BasesCache):
+            cache = BasesCache(cache, dtype=config.cache_dtype)
+    if frames not in ("aligned", "reference"):
+        raise ValueError(f"frames must be 'aligned' or 'reference', got {frames!r}")
+    m = _as_mesh(mesh)
+    configs = operator_configs(alphas, thetas, include_isotropic)
+    if cache is not None and not isinstance(cache, BasesCache):
+        cache = BasesCache(cache)
+    params = key_params(configs, frames, smoothing, sigma)
+    key = cache_key(m.vertices, m.faces, params)
+    if cache is not None:
+        hit = cache.load(key, k, m.n_vertices)
+        if hit is not None:
+            log.debug("%s: served from %s", m.source, cache.path(key))
+            return hit
+
+    t0 = time.perf_counter()
+    mass = lumped_mass(m.vertices, m.faces_oriented)
+    stiffness = stiffness_matrices(m, configs, frames, smoothing)
+    t1 = time.perf_counter()
+    pairs = eigenpairs_many(
+        stiffness, mass, k, method=eigen_method, jobs=jobs, sigma=sigma,
+        sources=[f"{m.source} [{c.label}]" for c in configs],
+    )
+    t2 = time.perf_counter()
+    bases = assemble_bases(mass, configs, pairs, m.source, key, params, k, eigen_method,
+                           t1 - t0, t2 - t1)
+    log.info("%s: %d operators, K=%d in %.2f s", m.source, len(configs), k, t2 - t0)
+    if cache is not None:
+        cache.save(key, bases, bases.meta)
+        bases = SpectralBases(mass, bases.area, bases.configs, bases.evals,
+                              bases.evecs.astype(cache.dtype, copy=False), bases.meta)
+    return bases

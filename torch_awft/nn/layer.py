@@ -1,0 +1,628 @@
+"""The AWFT as a torch module, plus padded batching of spectral bases.
+
+Layer 4 (torch). :class:`AWFTLayer` wraps the pure functions of :mod:`torch_awft.nn.transform`;
+:func:`collate_bases` stacks the :class:`~torch_awft.geometry.bases.SpectralBases` of several
+shapes into a :class:`BatchedBases` of padded tensors (padded vertices have zero mass, zero eigenvector rows
+and ``mask = False``; they contribute nothing and come out as zeros).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from torch_awft.errors import ConfigError
+from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.nn.transform import (
+    DEFAULT_CHUNK_ELEMENTS,
+    awft_coefficients,
+    channel_labels,
+    heat_window,
+    normalize_channels,
+    rbf_log_modulation,
+    total_weighted_power,
+)
+
+__all__ = ["AWFTLayer", "BatchedBases", "collate_bases", "collate_functions", "split_batch"]
+
+OperatorLike = OperatorConfig | tuple[float, float]
+
+
+def _canon(op: Any) -> OperatorConfig:
+    if isinstance(op, OperatorConfig):
+        return canonical_config(op.alpha, op.theta)
+    try:
+        alpha, theta = op
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"operators: each entry must be OperatorConfig or an (alpha, theta) pair "
+            f"(theta in radians), got {op!r}"
+        ) from None
+    return canonical_config(alpha, theta)
+
+
+def _find_operators(
+    configs: Sequence[OperatorConfig], wanted: Sequence[OperatorConfig]
+) -> list[int]:
+    have = [canonical_config(c.alpha, c.theta) for c in configs]
+    idx = []
+    for w in wanted:
+        for i, c in enumerate(have):
+            if c.alpha == w.alpha and abs(c.theta - w.theta) < 1e-9:
+                idx.append(i)
+                break
+        else:
+            raise KeyError(f"operator (alpha={w.alpha}, theta={w.theta}) not in {list(configs)}")
+    return idx
+
+
+# ---------------------------------------------------------------------------------------------
+# Batching
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class BatchedBases:
+    """Spectral bases of B shapes, padded to a common vertex count N = max N_b.
+
+    Attributes
+    ----------
+    evecs : Tensor of shape (B, O, N, K), working dtype
+        Eigenvectors; rows of padded vertices are 0.
+    evals : Tensor of shape (B, O, K), float64
+        Eigenvalues (kept in float64 for the window, spec §14.2).
+    mass : Tensor of shape (B, N), working dtype
+        Lumped mass; 0 on padded vertices.
+    area : Tensor of shape (B,), float64
+        Total area of each shape.
+    mask : Tensor of shape (B, N), bool
+        True on real vertices.
+    n_vertices : list of int, length B
+        N_b of each shape (its vertices are rows ``0 .. N_b - 1``).
+    configs : list of OperatorConfig, length O
+        The operators, the same for every shape.
+    """
+
+    evecs: Tensor
+    evals: Tensor
+    mass: Tensor
+    area: Tensor
+    mask: Tensor
+    n_vertices: list[int]
+    configs: list[OperatorConfig]
+
+    def __len__(self) -> int:
+        return int(self.evecs.shape[0])
+
+    @property
+    def k(self) -> int:
+        return int(self.evecs.shape[-1])
+
+    @property
+    def n_operators(self) -> int:
+        return int(self.evecs.shape[1])
+
+    @property
+    def device(self) -> torch.device:
+        return self.evecs.device
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.evecs.dtype
+
+    def to(self, device: Any = None, dtype: torch.dtype | None = None) -> BatchedBases:
+        """Move to ``device``; ``dtype`` applies to ``evecs`` and ``mass`` (evals, area stay
+        float64). Returns ``self`` when nothing changes."""
+        evecs = self.evecs.to(device=device, dtype=dtype)
+        if evecs is self.evecs and (device is None or self.mask.device == evecs.device):
+            return self
+        return replace(
+            self,
+            evecs=evecs,
+            mass=self.mass.to(device=device, dtype=dtype),
+            evals=self.evals.to(device=device),
+            area=self.area.to(device=device),
+            mask=self.mask.to(device=device),
+        )
+
+    def select(self, operators: Sequence[OperatorLike]) -> BatchedBases:
+        """Only the given operators, in the given order (repeats allowed)."""
+        idx = _find_operators(self.configs, [_canon(o) for o in operators])
+        it = torch.as_tensor(idx, device=self.evecs.device)
+        return replace(
+            self,
+            evecs=self.evecs.index_select(1, it),
+            evals=self.evals.index_select(1, it),
+            configs=[self.configs[i] for i in idx],
+        )
+
+    def truncate(self, k: int) -> BatchedBases:
+        """The first ``k`` eigenpairs of every operator."""
+        if k > self.k:
+            raise ValueError(f"requested {k} eigenpairs, only {self.k} available")
+        return replace(self, evecs=self.evecs[..., :k], evals=self.evals[..., :k])
+
+
+def _unique(items: Sequence[Any]) -> list[Any]:
+    """``items`` without repeats, in order of first appearance."""
+    return list(dict.fromkeys(items))
+
+
+def collate_bases(
+    bases: Sequence[SpectralBases],
+    operators: Sequence[OperatorLike] | None = None,
+    n_eig: int | None = None,
+    device: Any = None,
+    dtype: torch.dtype = torch.float32,
+    n_max: int | None = None,
+) -> BatchedBases:
+    """Stack the bases of several shapes into padded tensors.
+
+    Parameters
+    ----------
+    bases : sequence of SpectralBases, length B
+    operators : sequence of OperatorConfig or (alpha, theta), optional
+        Operators to keep, in order (default: all, and then every shape must list the same
+        operators in the same order).
+    n_eig : int, optional
+        Keep the first ``n_eig`` eigenpairs (default: all; every shape must then have the same K).
+    device, dtype :
+        Where and in which precision ``evecs``/``mass`` go (evals and area are float64).
+    n_max : int, optional
+        Pad to this many vertices (default: the largest N).
+
+    Returns
+    -------
+    BatchedBases
+    """
+    if len(bases) == 0:
+        raise ValueError("collate_bases needs at least one SpectralBases")
+    if operators is not None:
+        ops = [_canon(o) for o in operators]
+        bases = [b.select([(o.alpha, o.theta) for o in ops]) for b in bases]
+    configs = [canonical_config(c.alpha, c.theta) for c in bases[0].configs]
+    for i, b in enumerate(bases[1:], 1):
+        other = [canonical_config(c.alpha, c.theta) for c in b.configs]
+        if len(other) != len(configs) or any(
+            a.alpha != c.alpha or abs(a.theta - c.theta) > 1e-9
+            for a, c in zip(other, configs, strict=False)
+        ):
+            raise ValueError(
+                f"shape {i} has operators {b.configs}, shape 0 has {bases[0].configs}; "
+                "pass operators=... to select common ones"
+            )
+    ks = [b.k for b in bases]
+    if n_eig is None:
+        if len(set(ks)) != 1:
+            raise ValueError(f"shapes have different numbers of eigenpairs {ks}; pass n_eig")
+        n_eig = ks[0]
+    if n_eig > min(ks):
+        raise ValueError(f"n_eig={n_eig} but a shape has only {min(ks)} eigenpairs")
+    ns = [b.n_vertices for b in bases]
+    n = max(ns) if n_max is None else int(n_max)
+    if n < max(ns):
+        raise ValueError(f"n_max={n} is smaller than the largest shape ({max(ns)} vertices)")
+    bsz, o = len(bases), len(configs)
+    evecs = np.zeros((bsz, o, n, n_eig), dtype=np.float64)
+    mass = np.zeros((bsz, n), dtype=np.float64)
+    mask = np.zeros((bsz, n), dtype=bool)
+    evals = np.zeros((bsz, o, n_eig), dtype=np.float64)
+    for i, b in enumerate(bases):
+        evecs[i, :, : ns[i]] = b.evecs[:, :, :n_eig]
+        evals[i] = b.evals[:, :n_eig]
+        mass[i, : ns[i]] = b.mass
+        mask[i, : ns[i]] = True
+    area = np.array([float(b.area) for b in bases], dtype=np.float64)
+    return BatchedBases(
+        evecs=torch.as_tensor(evecs, dtype=dtype, device=device),
+        evals=torch.as_tensor(evals, dtype=torch.float64, device=device),
+        mass=torch.as_tensor(mass, dtype=dtype, device=device),
+        area=torch.as_tensor(area, dtype=torch.float64, device=device),
+        mask=torch.as_tensor(mask, device=device),
+        n_vertices=ns,
+        configs=configs,
+    )
+
+
+def collate_functions(
+    functions: Sequence[Any],
+    n_max: int | None = None,
+    device: Any = None,
+    dtype: torch.dtype | None = None,
+) -> Tensor:
+    """Stack per-shape functions ``(N_b, F)`` (arrays or tensors) into zero-padded ``(B, N, F)``."""
+    ts = [torch.as_tensor(x) for x in functions]
+    ts = [t[:, None] if t.ndim == 1 else t for t in ts]
+    nf = {t.shape[1] for t in ts}
+    if len(nf) != 1:
+        raise ValueError(f"functions have different numbers of columns {sorted(nf)}")
+    n = max(t.shape[0] for t in ts) if n_max is None else int(n_max)
+    dtype = dtype or (ts[0].dtype if ts[0].is_floating_point() else torch.get_default_dtype())
+    out = torch.zeros(len(ts), n, nf.pop(), dtype=dtype, device=device)
+    for i, t in enumerate(ts):
+        out[i, : t.shape[0]] = t.to(device=device, dtype=dtype)
+    return out
+
+
+def split_batch(x: Tensor, n_vertices: Sequence[int]) -> list[Tensor]:
+    """Undo the padding: ``x (B, N, C)`` → list of ``(N_b, C)`` views."""
+    return [x[i, :n] for i, n in enumerate(n_vertices)]
+
+
+# ---------------------------------------------------------------------------------------------
+# The layer
+# ---------------------------------------------------------------------------------------------
+
+
+class AWFTLayer(nn.Module):
+    r"""Anisotropic Windowed Fourier Transform descriptor (Melzi et al. 2016; spec §10–§11).
+
+    For each window scale τ, operator o = (α, θ) and input function f:
+
+    .. math::
+
+        S_f = \rho\,\mathrm{diag}(1/c)\,\Phi\,\mathrm{diag}(\hat g)\,\Phi^\top
+              \mathrm{diag}(a\circ f)\,\Phi,\qquad
+        \hat g_k = e^{-\tau S|\lambda_k-\lambda_{f_0}|}\,m_k,\qquad
+        P_f = \textstyle\sum_k \frac{\lambda_k^2}{\|\lambda\|^2} S_{f,k}^2,
+
+    with ``c_j`` the norm of the window translated to vertex j, ρ = √S and ``m_k = 1`` (heat
+    window) or ``m_k = exp(Σ_j β_{τ,j} RBF_j(x_k))`` (``window="rbf"``, β learnable, initialised
+    to 0; see :func:`torch_awft.nn.transform.rbf_log_modulation`). The untrained layer with
+    ``output="twp"`` and ``normalize=True`` is the authors' descriptor.
+
+    Parameters
+    ----------
+    taus : sequence of float, default (0.002, 0.05)
+        Window scales τ (relative to the area, τ^abs = τ·S). The authors' AWFT demo values.
+    n_eig : int, optional
+        K' ≤ K eigenpairs to use for window, modulation and TWP (default: all of the bases).
+    output : {"twp", "coeffs", "abs", "squared"}, default "twp"
+        "twp": total weighted power, C = T·O·F channels. "coeffs": the coefficients S,
+        "abs": |S|, "squared": S²; then C = T·O·F·K'.
+    normalize : bool, default True
+        Divide each output channel by its L2 norm over the valid vertices (float64
+        accumulation; a zero channel stays 0).
+    operators : sequence of OperatorConfig or (alpha, theta), optional
+        Operators to use, in output order (θ in radians; repeats allowed). Default: every
+        operator of the bases, in their order.
+    function_names : sequence of str, optional
+        Names of the F input columns (for labels; forward then checks F).
+    freq0 : int, default 0
+        0-based centre frequency of the window (the authors' ``freqs0 = 1``).
+    learn_tau : bool, default False
+        Learn ``log τ`` (an ``nn.Parameter`` of shape (T,)).
+    window : {"heat", "rbf"}, default "heat"
+        "rbf" adds ``n_window_params`` learnable log-domain RBF weights per τ.
+    n_window_params : int, default 4
+    chunk_size : int, optional
+        Vertices per chunk (default: from ``max_chunk_elements``).
+    max_chunk_elements : int
+        Bound on the elements of each chunk's largest temporary.
+    checkpoint : bool, default False
+        Recompute chunks during backward instead of storing them.
+
+    Shapes
+    ------
+    - input ``f``: (N, F) or (B, N, F); ``bases``: :class:`SpectralBases` (one shape; with a
+      (B, N, F) input every function batch uses it) or :class:`BatchedBases` of B shapes.
+    - output: (N, C) or (B, N, C), dtype of ``f``; channel order τ → operator → function
+      (→ frequency k), see :attr:`channel_names`. Padded vertices are 0.
+
+    Precision: the window, per-vertex norms, TWP sums and channel norms are float64; the large
+    matmuls use the dtype of ``f``. ``taus`` and the window parameters are created in float64;
+    ``module.float()`` / ``.to(dtype)`` cast them like any buffer/parameter.
+    """
+
+    OUTPUTS = ("twp", "coeffs", "abs", "squared")
+    WINDOWS = ("heat", "rbf")
+
+    def __init__(
+        self,
+        taus: Sequence[float] = (0.002, 0.05),
+        n_eig: int | None = None,
+        output: str = "twp",
+        normalize: bool = True,
+        operators: Sequence[OperatorLike] | None = None,
+        function_names: Sequence[str] | None = None,
+        freq0: int = 0,
+        learn_tau: bool = False,
+        window: str = "heat",
+        n_window_params: int = 4,
+        chunk_size: int | None = None,
+        max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+        checkpoint: bool = False,
+    ) -> None:
+        super().__init__()
+        taus_t = torch.as_tensor(taus, dtype=torch.float64).reshape(-1)
+        if taus_t.numel() == 0 or not bool(torch.all(torch.isfinite(taus_t) & (taus_t > 0))):
+            raise ConfigError(
+                f"AWFTLayer: taus must be a non-empty list of finite values > 0, got {taus!r}"
+            )
+        if n_eig is not None and (int(n_eig) != n_eig or n_eig < 1):
+            raise ConfigError(f"AWFTLayer: n_eig must be an int >= 1 or None, got {n_eig!r}")
+        if output not in self.OUTPUTS:
+            raise ConfigError(f"AWFTLayer: output must be one of {self.OUTPUTS}, got {output!r}")
+        if window not in self.WINDOWS:
+            raise ConfigError(f"AWFTLayer: window must be one of {self.WINDOWS}, got {window!r}")
+        if int(freq0) != freq0 or freq0 < 0:
+            raise ConfigError(f"AWFTLayer: freq0 must be an int >= 0, got {freq0!r}")
+        if n_eig is not None and freq0 >= n_eig:
+            raise ConfigError(f"AWFTLayer: freq0={freq0} must be < n_eig={n_eig}")
+        if window == "rbf" and (int(n_window_params) != n_window_params or n_window_params < 1):
+            raise ConfigError(
+                f"AWFTLayer: n_window_params must be an int >= 1, got {n_window_params!r}"
+            )
+        if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
+            raise ConfigError(
+                f"AWFTLayer: chunk_size must be an int >= 1 or None, got {chunk_size!r}"
+            )
+        self.n_eig = None if n_eig is None else int(n_eig)
+        self.output = output
+        self.normalize = bool(normalize)
+        self.operators = None if operators is None else [_canon(o) for o in operators]
+        self.function_names = None if function_names is None else [str(s) for s in function_names]
+        self.freq0 = int(freq0)
+        self.learn_tau = bool(learn_tau)
+        self.window = window
+        self.n_window_params = int(n_window_params)
+        self.chunk_size = chunk_size
+        self.max_chunk_elements = int(max_chunk_elements)
+        self.checkpoint = bool(checkpoint)
+        self._init_taus = taus_t.clone()
+        self._seen_configs: list[OperatorConfig] | None = None
+        self._seen_n_functions: int | None = None
+        self._seen_k: int | None = None
+        if self.learn_tau:
+            self.log_tau = nn.Parameter(taus_t.log())
+        else:
+            self.register_buffer("tau_values", taus_t.clone())
+        if window == "rbf":
+            self.window_weights = nn.Parameter(
+                torch.zeros(taus_t.numel(), self.n_window_params, dtype=torch.float64)
+            )
+        else:
+            self.register_parameter("window_weights", None)
+
+    # -- parameters ------------------------------------------------------------------------
+
+    def reset_parameters(self) -> None:
+        """Back to the initial τ and a plain heat window (β = 0)."""
+        with torch.no_grad():
+            if self.learn_tau:
+                self.log_tau.copy_(self._init_taus.log())
+            else:
+                self.tau_values.copy_(self._init_taus)
+            if self.window_weights is not None:
+                self.window_weights.zero_()
+
+    @property
+    def taus(self) -> Tensor:
+        """Current window scales τ, shape (T,)."""
+        return self.log_tau.exp() if self.learn_tau else self.tau_values
+
+    @property
+    def n_taus(self) -> int:
+        return int(self._init_taus.numel())
+
+    # -- labels ----------------------------------------------------------------------------
+
+    def _configs_for_labels(self) -> list[OperatorConfig]:
+        if self.operators is not None:
+            return list(self.operators)
+        if self._seen_configs is not None:
+            return list(self._seen_configs)
+        raise RuntimeError(
+            "AWFTLayer: channel labels need the operators: pass operators=... or run forward once"
+        )
+
+    def _functions_for_labels(self) -> list[str] | int:
+        if self.function_names is not None:
+            return list(self.function_names)
+        if self._seen_n_functions is not None:
+            return self._seen_n_functions
+        raise RuntimeError(
+            "AWFTLayer: channel labels need the functions: pass function_names=... or run "
+            "forward once"
+        )
+
+    def channel_labels(self) -> list[dict[str, Any]]:
+        """One dict per output channel, in output order τ → operator → function (→ k).
+
+        Keys: ``index, tau, alpha, theta (radians), theta_deg, isotropic, function, freq0,
+        name`` and, for coefficient outputs, ``k``.
+        """
+        n_freq = None
+        if self.output != "twp":
+            n_freq = self.n_eig if self.n_eig is not None else self._seen_k
+            if n_freq is None:
+                raise RuntimeError("AWFTLayer: pass n_eig=... or run forward once")
+        taus = self.taus.detach()
+        taus = self._init_taus if taus.device.type == "meta" else taus.to("cpu", torch.float64)
+        return channel_labels(
+            taus, self._configs_for_labels(), self._functions_for_labels(), n_freq, self.freq0
+        )
+
+    @property
+    def channel_names(self) -> list[dict[str, Any]]:
+        """Same as :meth:`channel_labels` (each dict's ``name`` is a short string label)."""
+        return self.channel_labels()
+
+    def out_channels(self, n_functions: int | None = None, n_operators: int | None = None) -> int:
+        """Number C of output channels for F functions and O operators (defaults: as known)."""
+        if n_functions is None:
+            fl = self._functions_for_labels()
+            n_functions = fl if isinstance(fl, int) else len(fl)
+        if n_operators is None:
+            n_operators = len(self._configs_for_labels())
+        c = self.n_taus * int(n_operators) * int(n_functions)
+        if self.output != "twp":
+            k = self.n_eig if self.n_eig is not None else self._seen_k
+            if k is None:
+                raise RuntimeError("AWFTLayer: pass n_eig=... or run forward once")
+            c *= k
+        return c
+
+    def extra_repr(self) -> str:
+        ops = "all" if self.operators is None else len(self.operators)
+        return (
+            f"taus={self._init_taus.tolist()}, n_eig={self.n_eig}, output={self.output!r}, "
+            f"normalize={self.normalize}, operators={ops}, freq0={self.freq0}, "
+            f"learn_tau={self.learn_tau}, window={self.window!r}"
+        )
+
+    # -- forward ---------------------------------------------------------------------------
+
+    def _resolve_bases(
+        self,
+        bases: SpectralBases | BatchedBases,
+        device: torch.device,
+        dtype: torch.dtype,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool]:
+        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask`` and the configs.
+
+        With ``operators`` set, each distinct operator is selected once (in order of first
+        appearance); :meth:`forward` copies the channels of repeated ones.
+        """
+        if isinstance(bases, SpectralBases):
+            if self.operators is not None:
+                bases = bases.select([(o.alpha, o.theta) for o in _unique(self.operators)])
+            if self.n_eig is not None:
+                bases = bases.truncate(self.n_eig)
+            evecs = torch.as_tensor(np.ascontiguousarray(bases.evecs), dtype=dtype, device=device)
+            evals = torch.as_tensor(bases.evals, dtype=torch.float64, device=device)
+            mass = torch.as_tensor(bases.mass, dtype=dtype, device=device)
+            area = torch.as_tensor([float(bases.area)], dtype=torch.float64, device=device)
+            configs = [canonical_config(c.alpha, c.theta) for c in bases.configs]
+            return evecs[None], evals[None], mass[None], area, None, configs, True
+        if isinstance(bases, BatchedBases):
+            if self.operators is not None:
+                bases = bases.select(_unique(self.operators))
+            if self.n_eig is not None:
+                bases = bases.truncate(self.n_eig)
+            bases = bases.to(device, dtype)
+            return (
+                bases.evecs,
+                bases.evals,
+                bases.mass,
+                bases.area,
+                bases.mask,
+                list(bases.configs),
+                False,
+            )
+        raise TypeError(
+            f"AWFTLayer: bases must be SpectralBases or BatchedBases, got {type(bases).__name__}"
+        )
+
+    def spectral_window(self, evals: Tensor, area: Tensor) -> Tensor:
+        """The window ĝ, shape (B, O, T, K), float64, for ``evals (B,O,K)``, ``area (B,)``."""
+        log_mod = None
+        if self.window_weights is not None:
+            log_mod = rbf_log_modulation(evals, area, self.window_weights, self.freq0)
+        taus = self.taus.to(device=evals.device, dtype=torch.float64)
+        return heat_window(evals, area, taus, self.freq0, log_mod)
+
+    def forward(
+        self,
+        f: Tensor,
+        bases: SpectralBases | BatchedBases,
+        mask: Tensor | None = None,
+    ) -> Tensor:
+        """Descriptor of the functions ``f`` on ``bases``.
+
+        Parameters
+        ----------
+        f : Tensor of shape (N, F) or (B, N, F)
+        bases : SpectralBases or BatchedBases
+        mask : Tensor of shape (B, N) or (N,), bool, optional
+            Extra vertex mask (combined with the BatchedBases mask).
+
+        Returns
+        -------
+        Tensor of shape (N, C) or (B, N, C)
+        """
+        if not torch.is_tensor(f) or not f.is_floating_point():
+            raise TypeError(
+                "AWFTLayer: f must be a floating-point tensor of shape (N, F) or (B, N, F)"
+            )
+        if f.ndim not in (2, 3):
+            raise ValueError(
+                f"AWFTLayer: f must have shape (N, F) or (B, N, F), got {tuple(f.shape)}"
+            )
+        unbatched = f.ndim == 2
+        fb = f[None] if unbatched else f
+        evecs, evals, mass, area, bmask, configs, single = self._resolve_bases(
+            bases, fb.device, fb.dtype
+        )
+        bsz, n_f = fb.shape[0], fb.shape[-1]
+        if single and bsz > 1:
+            evecs = evecs.expand(bsz, *evecs.shape[1:])
+            evals = evals.expand(bsz, *evals.shape[1:])
+            mass = mass.expand(bsz, -1)
+            area = area.expand(bsz)
+        if evecs.shape[0] != bsz:
+            raise ValueError(
+                f"AWFTLayer: bases hold {evecs.shape[0]} shapes but f has batch size {bsz}"
+            )
+        if fb.shape[1] != evecs.shape[2]:
+            raise ValueError(
+                f"AWFTLayer: f has {fb.shape[1]} vertices, the bases have {evecs.shape[2]}"
+            )
+        if self.function_names is not None and n_f != len(self.function_names):
+            raise ValueError(
+                f"AWFTLayer: expected {len(self.function_names)} input functions "
+                f"({self.function_names}), got {n_f}"
+            )
+        if self.freq0 >= evecs.shape[-1]:
+            raise ValueError(f"AWFTLayer: freq0={self.freq0} but only {evecs.shape[-1]} eigenpairs")
+        if mask is not None:
+            mask = mask.to(device=fb.device, dtype=torch.bool)
+            mask = mask[None] if mask.ndim == 1 else mask
+            mask = mask.expand(bsz, -1)
+            bmask = mask if bmask is None else bmask & mask
+        # a repeated operator (the authors' layout has the isotropic block twice) is computed
+        # once and its channels are copied: the per-channel normalisation commutes with that
+        slots = None
+        if self.operators is not None and len(configs) < len(self.operators):
+            first = _unique(self.operators)
+            slots = torch.as_tensor([first.index(o) for o in self.operators], device=fb.device)
+            configs = [configs[i] for i in slots.tolist()]
+        self._seen_configs = configs
+        self._seen_n_functions = n_f
+        self._seen_k = int(evecs.shape[-1])
+        n_unique = evecs.shape[1]
+
+        window = self.spectral_window(evals, area)
+        kw: dict[str, Any] = dict(
+            mask=bmask,
+            freq0=self.freq0,
+            window=window,
+            chunk_size=self.chunk_size,
+            max_chunk_elements=self.max_chunk_elements,
+            checkpoint=self.checkpoint,
+        )
+        if self.output == "twp":
+            out = total_weighted_power(
+                evecs, evals, mass, fb, area=area, normalize=self.normalize, **kw
+            )
+            if slots is not None:  # channels (t, o, f) -> expand o
+                b, n = out.shape[:2]
+                out = out.reshape(b, n, window.shape[2], n_unique, n_f).index_select(3, slots)
+                out = out.reshape(b, n, -1)
+        else:
+            s = awft_coefficients(evecs, evals, mass, fb, area=area, **kw)  # (B,O,T,F,N,K)
+            if slots is not None:
+                s = s.index_select(1, slots)
+            b, o, t, nf, n, k = s.shape
+            s = s.permute(0, 4, 2, 1, 3, 5).reshape(b, n, t * o * nf * k)
+            if self.output == "abs":
+                s = s.abs()
+            elif self.output == "squared":
+                s = s * s
+            out = normalize_channels(s, bmask, dim=1) if self.normalize else s
+        return out[0] if unbatched else out

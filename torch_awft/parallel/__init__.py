@@ -1,0 +1,1 @@
+"""Scale-out: shape collections on a Dask cluster (per-operator tasks, manifest, atomic cache)."""

@@ -1,0 +1,660 @@
+"""Precompute a whole collection of shapes on a Dask cluster (or in this process).
+
+Layer 2 (numpy/scipy; Dask ``distributed`` imported lazily, only when a cluster is used; no
+torch).  :func:`precompute_collection` turns a list of meshes into cache entries of
+:class:`~torch_awft.geometry.cache.BasesCache`, the same entries :func:`torch_awft.precompute` reads
+and writes (same key, same arrays).
+
+Work is scheduled per (shape, operator)::
+
+    prepare(shape) ─▶ summary(shape) ─▶ client: cached / failed / to do
+                 └──▶ eigen(shape, operator 0..O-1) ─▶ assemble(shape) ─▶ one cache entry
+
+* ``prepare`` loads and validates the mesh, computes the cache key, checks the cache (a hit
+  is validated by :meth:`BasesCache.load`) and builds the lumped mass and the O stiffness
+  matrices (:func:`~torch_awft.geometry.precompute.stiffness_matrices`; FAUST: 0.34 s for all nine,
+  5.5 MB of sparse matrices, against ≈ 4–7 s of eigen-solves, so they are built once and
+  shipped rather than rebuilt per operator, which would repeat the curvature pass O times);
+* ``summary`` is a tiny task on the same worker, so the client learns the status without
+  fetching the matrices;
+* one ``eigen`` task per operator (one BLAS thread, :func:`~torch_awft.geometry.eigen.eigenpairs` with
+  the same seed as the serial path, so results are bit-identical to :func:`precompute` run on
+  one BLAS thread); its eigenvectors travel in the cache's storage dtype;
+* ``assemble`` stacks the pairs and is the only writer: :meth:`BasesCache.save` writes to a
+  temporary file and renames it, so a worker killed at any point never leaves a half entry.
+
+Task keys are derived from the content (name, cache key, settings) plus a random id of the
+run, so within a run a retried or recomputed task is the same task (and identical shapes share
+their eigen tasks), while a rerun right after an interrupted one never meets the keys the
+scheduler is still cancelling (a resubmitted cancelled key can come back cancelled).
+
+A worker that dies costs a re-run of its task (the scheduler's
+``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``); an exception
+other than a library error is retried ``retries`` times; a library error
+(:class:`~torch_awft.errors.MeshError`, ``SolverError``) is deterministic, is not retried and
+is recorded with its message.
+
+The *manifest* is a JSON file (default ``<cache>/manifest-<settings hash>.json``) listing each
+shape with its cache key, status (``done`` | ``cached`` | ``failed``), timings and error,
+rewritten atomically as shapes complete (at most every ``manifest_interval`` seconds).  A
+rerun skips shapes whose manifest entry is ``done``/``cached`` for the same settings and
+unchanged file (size, mtime) *and* whose cache entry exists; everything else, failed shapes
+included, is scheduled again.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from torch_awft._atomic import atomic_write
+from torch_awft.errors import ConfigError, TorchAWFTError
+from torch_awft.geometry.bases import OperatorConfig
+from torch_awft.geometry.cache import BasesCache, cache_key
+from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.mesh import Mesh
+
+__all__ = [
+    "MANIFEST_FORMAT",
+    "CollectionReport",
+    "ShapeRecord",
+    "local_client",
+    "precompute_collection",
+]
+
+log = logging.getLogger(__name__)
+
+MANIFEST_FORMAT = 1
+STATUSES = ("done", "cached", "failed")
+# scheduling priorities: finish started shapes before preparing new ones (bounded memory)
+_PRIORITY = {"prepare": 0, "summary": 5, "eigen": 10, "assemble": 20}
+
+
+# --------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True)
+class _Settings:
+    """Everything a task needs, picklable (shipped with every task)."""
+
+    configs: tuple[OperatorConfig, ...]
+    k: int
+    frames: str
+    smoothing: int
+    sigma: float
+    eigen_method: str
+    cache_root: str
+    cache_dtype: str
+
+    @classmethod
+    def from_config(cls, config: PrecomputeConfig, cache: BasesCache) -> _Settings:
+        from torch_awft.geometry.precompute import operator_configs
+
+        configs = operator_configs(config.alphas, config.thetas, config.include_isotropic)
+        return cls(tuple(configs), config.k, config.frames, config.smoothing, config.sigma,
+                   config.eigen_method, str(cache.root.expanduser().absolute()),
+                   cache.dtype.name)  # absolute: workers need not share our cwd
+
+    def key_params(self) -> dict[str, Any]:
+        from torch_awft.geometry.precompute import key_params
+
+        return key_params(self.configs, self.frames, self.smoothing, self.sigma)
+
+    def token(self) -> str:
+        """Hash of what makes two runs interchangeable (key params, K, method, dtype)."""
+        blob = json.dumps({**self.key_params(), "k": self.k, "method": self.eigen_method,
+                           "dtype": self.cache_dtype}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def cache(self) -> BasesCache:
+        return BasesCache(self.cache_root, dtype=self.cache_dtype)
+
+
+def _token(*parts: Any) -> str:
+    return hashlib.sha256("\x1f".join(map(str, parts)).encode()).hexdigest()[:24]
+
+
+# --------------------------------------------------------------------------- tasks
+
+
+def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
+    """Task: load + validate, key, cache check, mass and stiffness matrices of one shape.
+
+    Returns a dict with ``status`` ``"todo"`` (then also ``mass (N,) float64`` and
+    ``stiffness``: O sparse (N, N) csr), ``"cached"`` or ``"failed"`` (with ``error``).
+    """
+    from torch_awft.geometry.laplacian import lumped_mass
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.geometry.precompute import stiffness_matrices
+
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"status": "failed", "key": None, "n_vertices": None, "error": None}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            mesh = item if isinstance(item, Mesh) else load_mesh(item)
+            out["source"] = mesh.source
+            out["n_vertices"] = mesh.n_vertices
+            out["key"] = key = cache_key(mesh.vertices, mesh.faces, settings.key_params())
+            hit = settings.cache().load(key, settings.k, mesh.n_vertices)
+            if hit is not None:
+                out["status"] = "cached"
+            else:
+                out["mass"] = lumped_mass(mesh.vertices, mesh.faces_oriented)
+                out["stiffness"] = stiffness_matrices(mesh, settings.configs, settings.frames,
+                                                      settings.smoothing)
+                out["status"] = "todo"
+        except TorchAWFTError as exc:  # deterministic: report, do not retry
+            out["error"] = str(exc)
+    out["warnings"] = sorted({str(w.message) for w in caught})
+    out["seconds_prepare"] = time.perf_counter() - t0
+    return out
+
+
+def _summary(prepared: dict[str, Any]) -> dict[str, Any]:
+    """Task: the small part of a prepare result (everything but the stiffness matrices)."""
+    return {k: v for k, v in prepared.items() if k != "stiffness"}
+
+
+def _eigen(prepared: dict[str, Any], index: int, settings: _Settings) -> dict[str, Any]:
+    """Task: the K eigenpairs of operator ``index`` on one BLAS thread.
+
+    Returns ``evals (K,) float64`` and ``evecs (N, K)`` in the cache dtype, or ``error``.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from torch_awft.geometry.eigen import eigenpairs
+
+    t0 = time.perf_counter()
+    label = settings.configs[index].label
+    try:
+        with threadpool_limits(1):
+            evals, evecs = eigenpairs(
+                prepared["stiffness"][index], prepared["mass"], settings.k,
+                method=settings.eigen_method, sigma=settings.sigma,
+                source=f"{prepared.get('source', '<mesh>')} [{label}]",
+            )
+    except TorchAWFTError as exc:
+        return {"error": str(exc), "seconds": time.perf_counter() - t0}
+    return {"evals": evals, "evecs": evecs.astype(settings.cache_dtype, copy=False),
+            "seconds": time.perf_counter() - t0}
+
+
+def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, Any]
+              ) -> dict[str, Any]:
+    """Task: stack the O results and write the cache entry atomically (the only writer)."""
+    t0 = time.perf_counter()
+    seconds_eigen = float(sum(p["seconds"] for p in pairs))
+    errors = [p["error"] for p in pairs if "error" in p]
+    result = {"status": "failed", "error": "; ".join(errors) or None,
+              "seconds_eigen": seconds_eigen}
+    if errors:
+        return result
+    from torch_awft.geometry.precompute import assemble_bases
+
+    bases = assemble_bases(summary["mass"], settings.configs,
+                           [(p["evals"], p["evecs"]) for p in pairs], summary.get("source"),
+                           summary["key"], settings.key_params(), settings.k,
+                           settings.eigen_method, summary["seconds_prepare"], seconds_eigen,
+                           scheduler="collection")
+    path = settings.cache().save(summary["key"], bases, bases.meta)
+    result.update(status="done", cache_path=str(path), seconds_assemble=time.perf_counter() - t0)
+    return result
+
+
+# --------------------------------------------------------------------------- records
+
+
+@dataclass
+class ShapeRecord:
+    """What happened to one shape of a collection.
+
+    ``status`` is ``"done"`` (computed in this run), ``"cached"`` (found in the cache, by the
+    manifest or by a validated cache read) or ``"failed"`` (``error`` says why).  Timings in
+    seconds: ``prepare`` (load, key, matrices), ``eigen`` (sum of the O solves, i.e. CPU time
+    on one core), ``assemble`` (stack + write), ``wall`` (submission to completion as seen by
+    the client, queueing included).
+    """
+
+    name: str
+    status: str
+    key: str | None = None
+    n_vertices: int | None = None
+    k: int | None = None
+    n_operators: int | None = None
+    error: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+    file: dict[str, int] | None = None
+    settings: str | None = None
+    finished: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("name")
+        d["seconds"] = {k: round(v, 4) for k, v in self.seconds.items()}
+        return d
+
+
+@dataclass
+class CollectionReport:
+    """The outcome of :func:`precompute_collection`: one :class:`ShapeRecord` per shape, in
+    input order; ``computed`` / ``cached`` / ``failed`` list the names by status."""
+
+    records: list[ShapeRecord]
+    wall_seconds: float
+    n_workers: int
+    manifest: Path | None
+    cache: Path
+
+    def _names(self, status: str) -> list[str]:
+        return [r.name for r in self.records if r.status == status]
+
+    @property
+    def computed(self) -> list[str]:
+        return self._names("done")
+
+    @property
+    def cached(self) -> list[str]:
+        return self._names("cached")
+
+    @property
+    def failed(self) -> list[str]:
+        return self._names("failed")
+
+    @property
+    def errors(self) -> dict[str, str]:
+        return {r.name: r.error or "" for r in self.records if r.status == "failed"}
+
+    def __getitem__(self, name: str) -> ShapeRecord:
+        for r in self.records:
+            if r.name == name:
+                return r
+        raise KeyError(name)
+
+    def summary(self) -> str:
+        return (f"{len(self.records)} shapes: {len(self.computed)} computed, "
+                f"{len(self.cached)} cached, {len(self.failed)} failed in "
+                f"{self.wall_seconds:.1f} s on {self.n_workers} worker(s)")
+
+
+class _Manifest:
+    """The JSON manifest: read once, updated in memory, rewritten atomically (throttled)."""
+
+    def __init__(self, path: Path | None, settings: _Settings, interval: float) -> None:
+        self.path, self.interval = path, interval
+        self.entries: dict[str, dict[str, Any]] = {}
+        self.settings = settings
+        self._last_write = 0.0
+        self._dirty = False
+        if path is not None and path.exists():
+            try:
+                data = json.loads(path.read_text())
+                if data.get("format") != MANIFEST_FORMAT:
+                    raise ValueError(f"manifest format {data.get('format')!r}")
+                self.entries = dict(data.get("shapes", {}))
+            except (OSError, ValueError, AttributeError) as exc:
+                warnings.warn(f"{path}: ignoring unreadable manifest ({exc})", stacklevel=3)
+
+    def reusable(self, name: str, file: dict[str, int] | None, key: str | None,
+                 cache: BasesCache) -> dict[str, Any] | None:
+        """The entry of ``name`` if it can be trusted without touching the mesh."""
+        e = self.entries.get(name)
+        if not e or e.get("status") not in ("done", "cached"):
+            return None
+        if e.get("settings") != self.settings.token() or (e.get("k") or 0) < self.settings.k:
+            return None
+        if file is not None and e.get("file") != file:
+            return None
+        if key is not None and e.get("key") != key:
+            return None
+        if not e.get("key") or e["key"] not in cache:
+            return None
+        return e
+
+    def update(self, record: ShapeRecord) -> None:
+        self.entries[record.name] = record.to_json()
+        self._dirty = True
+        self.flush(force=False)
+
+    def flush(self, force: bool = True) -> None:
+        if self.path is None or not self._dirty:
+            return
+        now = time.monotonic()
+        if not force and now - self._last_write < self.interval:
+            return
+        counts = {s: sum(e.get("status") == s for e in self.entries.values()) for s in STATUSES}
+        doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
+               "settings": self.settings.token(), "updated": time.time(), "counts": counts,
+               "shapes": self.entries}
+        with atomic_write(self.path, "w") as fh:
+            json.dump(doc, fh, indent=1, sort_keys=True)
+        # a huge manifest (1e5 shapes ≈ 30 MB) must not eat the driver's time: ≤ 10% of it
+        spent = time.monotonic() - now
+        self.interval = max(self.interval, 10 * spent)
+        self._last_write, self._dirty = time.monotonic(), False
+
+
+# --------------------------------------------------------------------------- clusters
+
+
+def local_client(n_workers: int | None = None, **cluster_kwargs: Any):
+    """A ``distributed.Client`` on a new ``LocalCluster``: ``n_workers`` processes (default
+    one per core), one thread each, one BLAS thread each; the scheduler's HTTP server (the
+    dashboard when bokeh is installed) on a random port, so clusters never clash.
+
+    Returns ``(client, cluster)``; close both when done.
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - distributed is a core dependency
+        raise ConfigError("a Dask scheduler needs the 'distributed' package: "
+                          "pip install 'dask[distributed]'") from exc
+    n = n_workers or _cpu_count()
+    blas = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    kwargs: dict[str, Any] = dict(n_workers=n, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0", silence_logs=logging.ERROR,
+                                  env=blas)
+    kwargs.update(cluster_kwargs)
+    cluster = LocalCluster(**kwargs)
+    return Client(cluster), cluster
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def connect(client: Any = "local", n_workers: int | None = None) -> Iterator[Any]:
+    """Yield the Dask client that ``client`` names, closing whatever this opened.
+
+    ``client`` is ``"serial"`` (yields ``None``: run in-process), ``"local"`` or ``None``
+    (a :func:`local_client` of ``n_workers`` processes), a scheduler address such as
+    ``"tcp://host:8786"``, or an existing ``distributed.Client`` (yielded as is, left open).
+    """
+    if client == "serial":
+        yield None
+        return
+    if client is None or client == "local":
+        c, cluster = local_client(n_workers)
+        with cluster, c:
+            yield c
+        return
+    if isinstance(client, str):
+        from distributed import Client
+
+        with Client(client) as c:
+            yield c
+        return
+    yield client
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def _names(items: Sequence[str | os.PathLike | Mesh]) -> list[tuple[str, str | Mesh]]:
+    """Unique names (absolute paths; a mesh's ``source``) with the items to ship."""
+    out: list[tuple[str, str | Mesh]] = []
+    seen: set[str] = set()
+    for i, item in enumerate(items):
+        if isinstance(item, Mesh):
+            name = item.source if item.source not in seen else f"{item.source}#{i}"
+            payload: str | Mesh = item
+        else:
+            payload = str(Path(item).expanduser().absolute())
+            name = payload
+            if name in seen:
+                log.warning("%s listed twice: computed once", name)
+                continue
+        seen.add(name)
+        out.append((name, payload))
+    return out
+
+
+def _file_stat(item: str | Mesh) -> dict[str, int] | None:
+    if isinstance(item, Mesh):
+        return None
+    try:
+        st = os.stat(item)
+    except OSError:
+        return None
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+
+
+def precompute_collection(
+    items: Iterable[str | os.PathLike | Mesh],
+    cache: BasesCache | str | os.PathLike,
+    config: PrecomputeConfig | None = None,
+    client: Any = None,
+    *,
+    n_workers: int | None = None,
+    manifest: str | os.PathLike | bool | None = None,
+    retries: int = 2,
+    progress: bool = False,
+    on_result: Callable[[ShapeRecord], None] | None = None,
+    max_in_flight: int | None = None,
+    manifest_interval: float = 5.0,
+) -> CollectionReport:
+    """Spectral bases of every shape of a collection, in a cache, over Dask or in-process.
+
+    Parameters
+    ----------
+    items : mesh paths (any format :func:`~torch_awft.load_mesh` reads; on a multi-machine
+        cluster the workers must see them under the same path) and/or :class:`Mesh` objects
+    cache : a :class:`BasesCache` or a folder (shared by all workers); its dtype wins over
+        ``config.cache_dtype`` when a ``BasesCache`` is given
+    config : :class:`PrecomputeConfig` (default: the paper's matching configuration)
+    client : ``None`` or ``"local"`` — a new ``LocalCluster`` (``n_workers`` processes, one
+        per core by default, one thread and one BLAS thread each), closed at the end; a
+        scheduler address ``"tcp://host:port"``; an existing ``distributed.Client``; or
+        ``"serial"`` — the same tasks in this process, one after the other, without Dask
+    manifest : path of the JSON manifest; ``None`` for ``<cache>/manifest-<hash>.json`` (the
+        hash covers the settings, so each configuration keeps its own); ``False`` for none
+    retries : re-runs of a task that raised something other than a library error
+    progress : a tqdm bar on stderr
+    on_result : called in this process with each :class:`ShapeRecord` as it completes
+    max_in_flight : shapes scheduled at once (default 2 × worker threads + 1); bounds the
+        memory held by prepared matrices and eigenvectors in flight
+    manifest_interval : minimum seconds between manifest rewrites (always written at the end)
+
+    Returns
+    -------
+    CollectionReport
+        Records in input order; ``computed``, ``cached``, ``failed``; the manifest path.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Re-raised after cancelling the outstanding tasks, writing the manifest (finished
+        shapes only) and closing a cluster this call started; finished entries are complete
+        and unfinished ones absent, because the only writes are atomic renames.
+    """
+    config = config or PrecomputeConfig()
+    if not isinstance(cache, BasesCache):
+        cache = BasesCache(cache, dtype=config.cache_dtype)
+    settings = _Settings.from_config(config, cache)
+    if manifest is None or manifest is True:
+        manifest_path: Path | None = cache.root / f"manifest-{settings.token()}.json"
+    elif manifest is False:
+        manifest_path = None
+    else:
+        manifest_path = Path(manifest)
+    book = _Manifest(manifest_path, settings, manifest_interval)
+    named = _names(list(items))
+    records: dict[str, ShapeRecord] = {}
+    t_start = time.perf_counter()
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(named), desc="precompute", unit="shape", smoothing=0.05)
+
+    def finish(record: ShapeRecord) -> None:
+        record.k = settings.k if record.status != "failed" else None
+        record.n_operators = len(settings.configs)
+        record.settings = settings.token()
+        record.finished = time.time()
+        records[record.name] = record
+        book.update(record)
+        for message in record.warnings:  # raised on a worker (e.g. orientation repaired)
+            log.warning("%s: %s", record.name, message)
+        if record.status == "failed":
+            log.info("%s: failed: %s", record.name, record.error)
+        if bar is not None:
+            bar.update(1)
+        if on_result is not None:
+            on_result(record)
+
+    todo: list[tuple[str, str | Mesh, dict[str, int] | None]] = []
+    for name, payload in named:
+        stat = _file_stat(payload)
+        key = (cache_key(payload.vertices, payload.faces, settings.key_params())
+               if isinstance(payload, Mesh) else None)
+        e = book.reusable(name, stat, key, cache)
+        if e is not None:  # timings stay those of the run that computed the entry
+            finish(ShapeRecord(name, "cached", e["key"], e.get("n_vertices"), file=stat,
+                               seconds=dict(e.get("seconds") or {})))
+        else:
+            todo.append((name, payload, stat))
+    log.info("%d shapes: %d from the manifest, %d to schedule", len(named),
+             len(named) - len(todo), len(todo))
+
+    with contextlib.ExitStack() as stack:
+        dask_client = stack.enter_context(connect(client, n_workers)) if todo else None
+        n_threads = 1 if dask_client is None else max(1, sum(dask_client.nthreads().values()))
+        try:
+            if todo and dask_client is None:
+                _run_serial(todo, settings, finish)
+            elif todo:
+                _run_dask(dask_client, todo, settings, finish, retries,
+                          max_in_flight or 2 * n_threads + 1)
+        finally:
+            book.flush(force=True)
+            if bar is not None:
+                bar.close()
+    ordered = [records[name] for name, _ in named if name in records]
+    report = CollectionReport(ordered, time.perf_counter() - t_start, n_threads,
+                              manifest_path, cache.root)
+    log.info("%s", report.summary())
+    return report
+
+
+def _record(name: str, stat: dict[str, int] | None, summary: dict[str, Any],
+            result: dict[str, Any] | None, wall: float) -> ShapeRecord:
+    status = summary["status"] if result is None else result["status"]
+    error = summary.get("error") if result is None else result.get("error")
+    seconds = {"prepare": summary.get("seconds_prepare", 0.0), "wall": wall}
+    if result is not None:
+        seconds["eigen"] = result.get("seconds_eigen", 0.0)
+        if "seconds_assemble" in result:
+            seconds["assemble"] = result["seconds_assemble"]
+    return ShapeRecord(name, status, summary.get("key"),
+                       summary.get("n_vertices"), error=error,
+                       warnings=summary.get("warnings", []), seconds=seconds, file=stat)
+
+
+def _run_serial(todo, settings: _Settings, finish) -> None:
+    """The task functions called in this process, shape after shape (no Dask)."""
+    for name, payload, stat in todo:
+        t0 = time.perf_counter()
+        prepared = _prepare(payload, settings)
+        summary = _summary(prepared)
+        result = None
+        if summary["status"] == "todo":
+            pairs = [_eigen(prepared, o, settings) for o in range(len(settings.configs))]
+            del prepared
+            result = _assemble(summary, settings, *pairs)
+        finish(_record(name, stat, summary, result, time.perf_counter() - t0))
+
+
+class _InFlight(NamedTuple):
+    """A shape awaiting its summary or assembly future in :func:`_run_dask`."""
+
+    stage: str  # "summary" or "assemble"
+    name: str
+    stat: dict[str, int] | None
+    t0: float
+    summary: dict[str, Any] | None
+    future: Any
+    prepared: Any  # the prepare future, which the operator tasks take; None once submitted
+
+
+def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: int) -> None:
+    """Drive the per-(shape, operator) tasks with a bounded number of shapes in flight."""
+    from distributed import as_completed
+
+    queue = list(reversed(todo))
+    pending: dict[str, _InFlight] = {}  # by the key of the future awaited
+    done_keys = as_completed()
+    n_ops = len(settings.configs)
+    tok = f"{settings.token()}-{uuid.uuid4().hex[:8]}"  # content + run id (module docstring)
+
+    def launch() -> None:
+        name, payload, stat = queue.pop()
+        base = _token(name, tok)
+        prep = client.submit(_prepare, payload, settings, key=f"awft-prepare-{base}",
+                             retries=retries, priority=_PRIORITY["prepare"])
+        summ = client.submit(_summary, prep, key=f"awft-summary-{base}", retries=retries,
+                             priority=_PRIORITY["summary"])
+        pending[summ.key] = _InFlight("summary", name, stat, time.perf_counter(), None, summ,
+                                      prep)
+        done_keys.add(summ)
+
+    def fail(name: str, stat, t0: float, exc: BaseException | None, summary=None) -> None:
+        msg = f"{type(exc).__name__}: {exc}" if exc is not None else "task cancelled"
+        finish(_record(name, stat, summary or {"status": "failed"},
+                       {"status": "failed", "error": msg}, time.perf_counter() - t0))
+
+    try:
+        while queue and len(pending) < window:
+            launch()
+        for fut in done_keys:
+            entry = pending.pop(fut.key)
+            stage, name, stat, t0, summary, prep = (entry.stage, entry.name, entry.stat,
+                                                     entry.t0, entry.summary, entry.prepared)
+            del entry
+            if fut.status != "finished":
+                fail(name, stat, t0, fut.exception() if fut.status == "error" else None,
+                     summary)
+            elif stage == "summary":
+                summary = fut.result()
+                if summary["status"] != "todo":
+                    finish(_record(name, stat, summary, None, time.perf_counter() - t0))
+                else:
+                    # operator tasks are shared by identical shapes: key on content, not name
+                    content = _token(summary["key"], tok)
+                    pairs = [client.submit(_eigen, prep, o, settings,
+                                           key=f"awft-eigen-{content}-{o}", retries=retries,
+                                           priority=_PRIORITY["eigen"]) for o in range(n_ops)]
+                    asm = client.submit(_assemble, fut, settings, *pairs,
+                                        key=f"awft-assemble-{_token(name, tok)}",
+                                        retries=retries, priority=_PRIORITY["assemble"])
+                    pending[asm.key] = _InFlight("assemble", name, stat, t0, summary, asm,
+                                                 None)
+                    done_keys.add(asm)
+                    del pairs, asm
+            else:
+                finish(_record(name, stat, summary, fut.result(), time.perf_counter() - t0))
+            del fut, prep
+            while queue and len(pending) < window:
+                launch()
+    except BaseException:
+        # Ctrl-C or a driver error: stop the work; finished entries are complete on disk
+        futures = [entry.future for entry in pending.values()]
+        if futures:
+            client.cancel(futures, force=True)
+        raise

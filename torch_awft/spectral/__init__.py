@@ -1,0 +1,1 @@
+"""Spectral layer (numpy/scipy): functional maps, ZoomOut and map conversions between shapes."""
