@@ -1,8 +1,9 @@
 """Matching figures laid out like AWFT Figures 7–8: CMC, ROC and CQC side by side.
 
-Layer 3. matplotlib is optional (``pip install torch_awft[plot]``) and imported only when a
-function here is called; figures are drawn on an Agg canvas (``matplotlib.figure.Figure``),
-never through ``pyplot``, so no global backend is changed and nothing opens a window.
+matplotlib (a required dependency) is imported only when a function here is called, which
+keeps ``import torch_awft.eval`` light; figures are drawn on an Agg canvas
+(``matplotlib.figure.Figure``), never through ``pyplot``, so no global backend is changed and
+nothing opens a window.
 
 Input curves are either an :class:`~torch_awft.eval.report.EvaluationResults` (its per-method
 means are plotted) or a mapping ``{method: {curve name: (x, y)}}`` as returned by
@@ -32,11 +33,9 @@ Curves = Mapping[str, Mapping[str, tuple[Any, Any]]]
 
 
 def _mpl():
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("plots need matplotlib: pip install 'torch_awft[plot]'") from exc
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     return Figure, FigureCanvasAgg
 
 

@@ -129,19 +129,3 @@ class SpectralBases:
             self.mass, self.area, [self.configs[i] for i in idx], self.evals[idx],
             self.evecs[idx], dict(self.meta),
         )
-
-    def to_torch(self, device: Any = None, dtype: Any = None) -> dict[str, Any]:
-        """Tensors ``mass (N,)``, ``evals (O, K)``, ``evecs (O, N, K)`` and ``area`` (0-d).
-
-        The only place in the geometry core that touches torch (imported lazily).
-        """
-        import torch
-
-        dtype = dtype or torch.float32
-        return {
-            "mass": torch.as_tensor(self.mass, dtype=dtype, device=device),
-            "area": torch.as_tensor(self.area, dtype=dtype, device=device),
-            "evals": torch.as_tensor(self.evals, dtype=dtype, device=device),
-            "evecs": torch.as_tensor(np.ascontiguousarray(self.evecs), dtype=dtype,
-                                     device=device),
-        }
