@@ -48,7 +48,6 @@ separately per shape).
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import logging
 import math
@@ -68,6 +67,15 @@ if __package__ in (None, ""):  # run as a script: make the repository importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torch_awft._atomic import atomic_write  # noqa: E402
+from torch_awft._validation import (  # noqa: E402
+    Boolean,
+    Interval,
+    Options,
+    Satisfies,
+    invalid,
+    register,
+)
+from torch_awft._validation import validate as validate_options  # noqa: E402
 from torch_awft.errors import ConfigError  # noqa: E402
 from torch_awft.training.common import (  # noqa: E402
     atomic_text,
@@ -75,7 +83,6 @@ from torch_awft.training.common import (  # noqa: E402
     attach_log_file,
     console_logging,
     descriptor_code_hash,
-    invalid_value,
     layered_config,
     lr_factor,
     plain,
@@ -151,42 +158,62 @@ def load_fmap_config(
     return cfg
 
 
-def _validate(cfg: Mapping[str, Any], where: str) -> None:
-    bad = functools.partial(invalid_value, cfg, where)
+def _shape_spec(spec: Any) -> bool:
+    try:
+        _shape_ids(spec, "")
+    except ConfigError:
+        return False
+    return True
 
+
+_INT1, _REAL_POS = [Interval(int, 1, None)], [Interval(float, 0, None, closed="neither")]
+_SEED = [Interval(int, 0, None)]
+_SHAPES = [Satisfies(_shape_spec, "'a-b' with a <= b, an index or a non-empty list of indices",
+                     examples=["5-2", "abc", [], 2.5])]
+
+#: Constraints of the fmap training config (dotted keys), for the API, the YAML and the CLI.
+CONSTRAINTS = {
+    "dataset": [Options(_DATASETS)],
+    "frames": [Options(("aligned", "reference"))],
+    "seed": _SEED,
+    "threads": [*_INT1, None],
+    "synthetic.n_subjects": _INT1, "synthetic.n_poses": _INT1,
+    "synthetic.resolution": [Interval(int, 0, 4)], "synthetic.seed": _SEED,
+    "synthetic.pose_scale": [Interval(float, 0, None)],
+    "shapes.train": _SHAPES, "shapes.val": _SHAPES,
+    **{f"model.{key}": _INT1 for key in ("out_channels", "width", "k", "k_diffusion")},
+    "model.n_blocks": [Interval(int, 0, None)],
+    "model.lam": [Interval(float, 0, None)],
+    "model.mask": [Options(("resolvent", "difference"))],
+    "model.gamma": _REAL_POS,
+    "model.dropout": [Interval(float, 0, 1, closed="left")],
+    "train.epochs": [Interval(int, 0, None)],
+    "train.pairs_per_epoch": _INT1,
+    "train.loss": [Options(_LOSSES)],
+    "train.bidirectional": [Boolean()],
+    **{f"train.{key}": [Interval(float, 0, None)] for key in ("w_orth", "w_lap", "w_bij",
+                                                              "weight_decay")},
+    "train.lr": _REAL_POS,
+    "train.lr_schedule": [Options(("constant", "cosine"))],
+    "train.lr_min_factor": [Interval(float, 0, 1)],
+    "train.grad_clip": [*_REAL_POS, None],
+    "val.n_pairs": _INT1,
+    "val.seed": _SEED,
+}
+
+
+def _validate(cfg: Mapping[str, Any], where: str) -> None:
     from torch_awft.apps.correspondence import BASE_METHODS
 
-    if cfg["dataset"] not in _DATASETS:
-        raise bad("dataset", f"one of {_DATASETS}")
-    if cfg["method"] not in BASE_METHODS:
-        raise bad("method", f"one of {sorted(BASE_METHODS)}")
-    if cfg["frames"] not in ("aligned", "reference"):
-        raise bad("frames", "'aligned' or 'reference'")
-    m, t = cfg["model"], cfg["train"]
-    for key in ("out_channels", "width", "k", "k_diffusion"):
-        if not isinstance(m[key], int) or m[key] < 1:
-            raise bad(f"model.{key}", "an integer >= 1")
-    if not isinstance(m["n_blocks"], int) or m["n_blocks"] < 0:
-        raise bad("model.n_blocks", "an integer >= 0")
+    validate_options(cfg, {**CONSTRAINTS, "method": [Options(sorted(BASE_METHODS))]}, where)
+    m = cfg["model"]
     if m["k_diffusion"] < m["k"]:
-        raise bad("model.k_diffusion", f"an integer >= model.k ({m['k']})")
-    if m["mask"] not in ("resolvent", "difference"):
-        raise bad("model.mask", "'resolvent' or 'difference'")
-    if not isinstance(m["lam"], (int, float)) or m["lam"] < 0:
-        raise bad("model.lam", "a number >= 0")
-    for key in ("epochs", "pairs_per_epoch"):
-        if not isinstance(t[key], int) or t[key] < (0 if key == "epochs" else 1):
-            raise bad(f"train.{key}", "a positive integer")
-    if t["loss"] not in _LOSSES:
-        raise bad("train.loss", f"one of {_LOSSES}")
-    if t["lr_schedule"] not in ("constant", "cosine"):
-        raise bad("train.lr_schedule", "'constant' or 'cosine'")
-    if not isinstance(t["lr"], (int, float)) or not t["lr"] > 0:
-        raise bad("train.lr", "a number > 0")
-    if not isinstance(cfg["val"]["n_pairs"], int) or cfg["val"]["n_pairs"] < 1:
-        raise bad("val.n_pairs", "an integer >= 1")
-    for key in ("train", "val"):
-        _shape_ids(cfg["shapes"][key], f"{where}: shapes.{key}")
+        raise invalid(where, "model.k_diffusion", f"an int >= model.k ({m['k']})",
+                      m["k_diffusion"])
+
+
+register("fmap training config", CONSTRAINTS,
+         lambda name, value: load_fmap_config(overrides={name: value}))
 
 
 def _shape_ids(spec: Any, where: str) -> list[int]:

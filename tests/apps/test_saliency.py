@@ -358,11 +358,11 @@ def test_option_validation(star):
     mesh, bases, _, geo = star
     with pytest.raises(ValueError, match="'reading' must be one of"):
         SaliencyPipeline(mesh, bases, thetas=STAR_THETAS, reading="bogus", geodesics=geo)
-    with pytest.raises(ValueError, match="'level' must be in"):
+    with pytest.raises(ValueError, match="'level' must be a number in"):
         SaliencyPipeline(mesh, bases, thetas=STAR_THETAS, level=0.0, geodesics=geo)
-    with pytest.raises(ValueError, match="setting must be one of"):
+    with pytest.raises(ValueError, match="'setting' must be one of"):
         detect_baseline(mesh, bases, "hks", setting="awft3", geodesics=geo)
-    with pytest.raises(ValueError, match="baseline must be one of"):
+    with pytest.raises(ValueError, match="'method' must be one of"):
         detect_baseline(mesh, bases, "sift", geodesics=geo)
 
 

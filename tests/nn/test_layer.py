@@ -405,8 +405,8 @@ def test_cuda_matches_cpu(bases, funcs):
     [
         ({"taus": ()}, "taus"),
         ({"taus": (0.1, -1.0)}, "taus"),
-        ({"output": "power"}, "output must be one of"),
-        ({"window": "gauss"}, "window must be one of"),
+        ({"output": "power"}, "'output' must be one of"),
+        ({"window": "gauss"}, "'window' must be one of"),
         ({"n_eig": 0}, "n_eig"),
         ({"freq0": -1}, "freq0"),
         ({"n_eig": 3, "freq0": 3}, "freq0"),

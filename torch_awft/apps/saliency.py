@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._atomic import atomic_write
+from torch_awft._validation import Boolean, Interval, ListOf, Options, register, validate
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
@@ -105,6 +106,9 @@ PAPER_TAUS: tuple[float, ...] = (0.0002, 0.0007, 0.001, 0.0015, 0.0055)
 #: NMS radius (fraction of the geodesic diameter) of each setting (protocols §2.1 open choice).
 SETTINGS: dict[str, float] = {"awft": 0.03, "awft2": 0.06}
 METHODS = ("awft", "wft")
+#: ``offset`` of :func:`saliency_function`: "eps" (default) ``log(1 + |H|/ε)``, "none" the
+#: literal ``log(|H| + ε)``.
+OFFSETS = ("eps", "none")
 BASELINES = ("mean_curvature", "hks", "mesh_saliency")
 
 MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
@@ -161,22 +165,18 @@ def saliency_function(
     curvature_mode : {"robust", "reference"}
         Passed to :func:`~torch_awft.geometry.curvature.principal_curvature` (oriented faces).
     """
+    validate({"smoothing": smoothing, "log_eps": log_eps, "negative": negative,
+              "offset": offset, "curvature_mode": curvature_mode}, FUNCTION_CONSTRAINTS,
+             "saliency_function")
     m = _as_mesh(mesh)
     h = principal_curvature(m.vertices, m.faces_oriented, smoothing, curvature_mode).mean
-    if negative == "abs":
-        x = np.abs(h)
-    elif negative == "clip":
-        x = np.maximum(h, 0.0)
-    else:
-        raise ValueError(f"negative must be 'abs' or 'clip', got {negative!r}")
+    x = np.abs(h) if negative == "abs" else np.maximum(h, 0.0)
     eps = log_eps * float(np.mean(np.abs(h)))
     if eps <= 0 and np.any(x <= 0):
         raise ValueError("log of a zero curvature: use log_eps > 0")
     if offset == "none":
         return np.log(x + eps)
-    if offset == "eps":
-        return np.log1p(x / eps)
-    raise ValueError(f"offset must be 'none' or 'eps', got {offset!r}")
+    return np.log1p(x / eps)
 
 
 class MapSpec(NamedTuple):
@@ -589,32 +589,56 @@ class SaliencyResult:
 
 
 def _nms_radius(setting: str, nms_radius: float | None) -> float:
-    if nms_radius is not None:
-        return float(nms_radius)
-    if setting not in SETTINGS:
-        raise ValueError(f"setting must be one of {sorted(SETTINGS)}, got {setting!r}")
-    return SETTINGS[setting]
+    validate({"setting": setting, "nms_radius": nms_radius}, DETECT_CONSTRAINTS, "saliency")
+    return SETTINGS[setting] if nms_radius is None else float(nms_radius)
 
 
-def _check_options(**kw: Any) -> None:
-    """Validate the pipeline options up front; the message names option, allowed set, value."""
-    allowed = {
-        "method": (METHODS, None),
-        "reading": (("support", "argmax"), None),
-        "level": (None, (0.0, 1.0, "(0, 1]")),
-        "m0": (None, (0.0, math.inf, "(0, inf)")),
-        "threshold": (None, (-1e-300, 1.0, "[0, 1)")),
-        "final_threshold": (None, (-1e-300, 1.0, "[0, 1)")),
-    }
-    for name, value in kw.items():
-        choices, interval = allowed[name]
-        if choices is not None and value not in choices:
-            raise ValueError(f"saliency option {name!r} must be one of {choices}, got {value!r}")
-        if interval is not None:
-            lo, hi, text = interval
-            ok = lo < float(value) <= hi if name == "level" else lo < float(value) < hi
-            if not ok:
-                raise ValueError(f"saliency option {name!r} must be in {text}, got {value!r}")
+_FRACTION = [Interval(float, 0, 1, closed="left")]
+
+#: Options of :class:`SaliencyPipeline` (and of :func:`detect_salient_points`).
+PIPELINE_CONSTRAINTS = {
+    "method": [Options(METHODS)],
+    "include_isotropic_map": [Boolean()],
+    "k": [Interval(int, 1, None), None],
+    "level": [Interval(float, 0, 1, closed="right")],
+    "reading": [Options(("support", "argmax"))],
+    "m0": [Interval(float, 0, None, closed="neither")],
+    "threshold": _FRACTION,
+    "include_global_max": [Boolean()],
+    "map_nms": [Boolean()],
+    "final_threshold": _FRACTION,
+    "geodesic": [Options(("dijkstra", "heat"))],
+    "taus": [ListOf(Interval(float, 0, None, closed="neither"), min_len=1)],
+    "alphas": [ListOf(Interval(float, 0, None))],
+    "thetas": [ListOf(Interval(float, None, None))],
+}
+
+#: Options of :func:`detect_salient_points` and :func:`detect_baseline` beyond the pipeline's.
+DETECT_CONSTRAINTS = {
+    "setting": [Options(tuple(SETTINGS))],
+    "nms_radius": [Interval(float, 0, None, closed="neither"), None],
+    "jobs": [Interval(int, 1, None)],
+    "frames": [Options(("aligned", "reference"))],
+    "eigen_method": [Options(("auto", "eigsh", "dense", "fast"))],
+}
+
+#: Options of :func:`detect_baseline`.
+BASELINE_CONSTRAINTS = {
+    **{k: PIPELINE_CONSTRAINTS[k] for k in ("k", "level", "reading", "final_threshold",
+                                            "geodesic")},
+    **{k: DETECT_CONSTRAINTS[k] for k in ("setting", "nms_radius", "eigen_method")},
+    "method": [Options(BASELINES)],
+    "tau": [Interval(float, 0, None, closed="neither")],
+}
+
+#: Options of :func:`saliency_function` (``function_kw``).
+FUNCTION_CONSTRAINTS = {
+    "smoothing": [Interval(int, 0, None)],
+    "log_eps": [Interval(float, 0, None)],
+    "negative": [Options(("abs", "clip"))],
+    "offset": [Options(OFFSETS)],
+    "curvature_mode": [Options(("robust", "reference"))],
+}
 
 
 class SaliencyPipeline:
@@ -669,14 +693,13 @@ class SaliencyPipeline:
         specs: Sequence[MapSpec] | None = None,
         function_kw: dict[str, Any] | None = None,
     ) -> None:
-        _check_options(
-            method=method,
-            level=level,
-            reading=reading,
-            m0=m0,
-            threshold=threshold,
-            final_threshold=final_threshold,
-        )
+        validate({"method": method, "alphas": alphas, "thetas": thetas, "taus": taus,
+                  "include_isotropic_map": include_isotropic_map, "k": k, "level": level,
+                  "reading": reading, "m0": m0, "threshold": threshold,
+                  "include_global_max": include_global_max, "map_nms": map_nms,
+                  "final_threshold": final_threshold, "geodesic": geodesic},
+                 PIPELINE_CONSTRAINTS, "SaliencyPipeline")
+        validate(function_kw or {}, FUNCTION_CONSTRAINTS, "saliency_function")
         self.mesh = _as_mesh(mesh)
         if bases.n_vertices != self.mesh.n_vertices:
             raise ValueError(
@@ -963,6 +986,10 @@ def detect_salient_points(
     -------
     SaliencyResult
     """
+    validate({"setting": setting, "nms_radius": nms_radius, "jobs": jobs, "frames": frames,
+              "eigen_method": eigen_method}, DETECT_CONSTRAINTS, "detect_salient_points")
+    validate({"method": method, "k": k, "alphas": alphas, "thetas": thetas, "taus": taus,
+              **options}, PIPELINE_CONSTRAINTS, "detect_salient_points")
     m = _as_mesh(mesh)
     t = time.perf_counter()
     if bases is None:
@@ -1119,6 +1146,10 @@ def detect_baseline(
     ``tau`` as neighbourhood, above ``final_threshold`` of its range, then NMS at the
     setting's radius. ``bases`` needs the isotropic operator (computed when omitted).
     """
+    validate({"method": method, "setting": setting, "nms_radius": nms_radius, "k": k,
+              "tau": tau, "level": level, "reading": reading, "final_threshold": final_threshold,
+              "geodesic": geodesic, "eigen_method": eigen_method}, BASELINE_CONSTRAINTS,
+             "detect_baseline")
     m = _as_mesh(mesh)
     r = _nms_radius(setting, nms_radius)
     t = time.perf_counter()
@@ -1351,3 +1382,13 @@ def cli_command(args: argparse.Namespace) -> int:
             file=sys.stdout,
         )
     return 0
+
+
+register("SaliencyPipeline", PIPELINE_CONSTRAINTS,
+         lambda name, value: SaliencyPipeline(None, None, **{name: value}))
+register("detect_salient_points", {**DETECT_CONSTRAINTS, **PIPELINE_CONSTRAINTS},
+         lambda name, value: detect_salient_points(None, **{name: value}))
+register("detect_baseline", BASELINE_CONSTRAINTS,
+         lambda name, value: detect_baseline(None, **{name: value}))
+register("saliency_function", FUNCTION_CONSTRAINTS,
+         lambda name, value: saliency_function(None, **{name: value}))

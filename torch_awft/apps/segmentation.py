@@ -88,6 +88,15 @@ from scipy.linalg.blas import dger
 from scipy.sparse.csgraph import connected_components
 
 from torch_awft._atomic import atomic_write
+from torch_awft._validation import (
+    Boolean,
+    Interval,
+    ListOf,
+    Options,
+    Satisfies,
+    register,
+    validate,
+)
 
 __all__ = [
     "CONFIDENCES",
@@ -129,10 +138,58 @@ MAX_ATOMS = 16_000
 _BLOCK_ELEMENTS = 1 << 22  # rows per block in the O(n²) passes: block_rows · n ≤ 4M entries
 
 
-def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-    return value
+_POSITIVE_INT = [Interval(int, 1, None)]
+
+#: Options of :func:`prepare_features`.
+FEATURE_CONSTRAINTS = {
+    "scaling": [Options(SCALINGS)],
+    "max_columns": [Interval(int, 1, None), None],
+    "drop_constant": [Boolean()],
+}
+
+def _factor_pair(v: Any) -> bool:
+    positive = ListOf(Interval(float, 0, None, closed="neither"))
+    return positive.is_satisfied_by(v) and len(v) == 2 and v[0] <= v[1]
+
+
+#: Options of :class:`KMeansEnsemble`.
+ENSEMBLE_CONSTRAINTS = {
+    "n_runs": _POSITIVE_INT,
+    "subspace": [Interval(float, 0, 1, closed="right")],
+    "k_factors": [Satisfies(_factor_pair, "a pair (lo, hi) with 0 < lo <= hi",
+                            examples=[(2.0, 1.0), (0.0, 1.0), (1.0,), "ab"])],
+    "max_iter": _POSITIVE_INT,
+    "backend": [Options(("numpy", "scipy"))],
+    "jobs": _POSITIVE_INT,
+}
+
+#: Options of :func:`solve_consensus`.
+SOLVER_CONSTRAINTS = {
+    "n_clusters": _POSITIVE_INT,
+    "tol": [Interval(float, 0, None)],
+    "max_iter": [Interval(int, 0, None)],  # 0: the initialisation alone
+    "mode": [Options(SOLVER_MODES)],
+    "batch_size": _POSITIVE_INT,
+    "refresh_every": [Interval(int, 0, None)],
+}
+
+#: Options of :func:`consensus_segmentation` (and, through it, of :func:`segment_mesh`).
+CONSENSUS_CONSTRAINTS = {
+    **{k: c for k, c in SOLVER_CONSTRAINTS.items() if k != "n_clusters"},
+    "n_segments": _POSITIVE_INT,
+    "atom_weights": [Options(WEIGHTINGS)],
+    "confidence": [Options(CONFIDENCES)],
+    "connectivity": [Options(CONNECTIVITIES)],
+    "max_atoms": _POSITIVE_INT,
+    "keep_ensemble": [Boolean()],
+}
+
+#: Options of :func:`segment_mesh` beyond the features' and the consensus'.
+SEGMENT_CONSTRAINTS = {
+    **FEATURE_CONSTRAINTS, **CONSENSUS_CONSTRAINTS,
+    "frames": [Options(("aligned", "reference"))],
+    "jobs": _POSITIVE_INT,
+}
 
 
 # --------------------------------------------------------------------------------------------
@@ -176,7 +233,8 @@ def prepare_features(
     ValueError
         Not a 2-D array, non-finite values, or no informative column left.
     """
-    _choice("scaling", scaling, SCALINGS)
+    validate({"scaling": scaling, "max_columns": max_columns, "drop_constant": drop_constant},
+             FEATURE_CONSTRAINTS, "prepare_features")
     x = np.array(desc, dtype=np.float64, copy=True)
     if x.ndim == 1:
         x = x[:, None]
@@ -189,8 +247,6 @@ def prepare_features(
             f"{source}: {int(bad.sum())} non-finite feature values (first: vertex {r}, column {c})"
         )
     if max_columns is not None:
-        if max_columns < 1:
-            raise ValueError(f"max_columns must be >= 1, got {max_columns}")
         if max_columns > x.shape[1]:
             log.warning("%s: max_columns=%d but only %d columns", source, max_columns, x.shape[1])
         x = x[:, :max_columns]
@@ -344,16 +400,7 @@ class KMeansEnsemble:
     jobs: int = 1
 
     def __post_init__(self) -> None:
-        if self.n_runs < 1:
-            raise ValueError(f"n_runs must be >= 1, got {self.n_runs}")
-        if not 0 < self.subspace <= 1:
-            raise ValueError(f"subspace must be in (0, 1], got {self.subspace}")
-        lo, hi = self.k_factors
-        if not 0 < lo <= hi:
-            raise ValueError(f"k_factors must satisfy 0 < lo <= hi, got {self.k_factors}")
-        _choice("backend", self.backend, ("numpy", "scipy"))
-        if self.jobs < 1:
-            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+        validate(vars(self), ENSEMBLE_CONSTRAINTS, "KMeansEnsemble")
 
     def describe(self) -> dict[str, Any]:
         """The settings, for the record of a run."""
@@ -641,14 +688,14 @@ def solve_consensus(
     -------
     SolverResult
     """
-    _choice("mode", mode, SOLVER_MODES)
+    validate({"n_clusters": n_clusters, "tol": tol, "max_iter": max_iter, "mode": mode,
+              "batch_size": batch_size, "refresh_every": refresh_every}, SOLVER_CONSTRAINTS,
+             "solve_consensus")
     w = np.asarray(weights, dtype=np.float64)
     n = coassoc.n
     k = int(n_clusters)
     if w.shape != (n,) or not np.all(w > 0):
         raise ValueError(f"weights must be ({n},) and positive")
-    if k < 1:
-        raise ValueError(f"n_clusters must be >= 1, got {k}")
     if y0 is None:
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         y = rng.uniform(-1.0, 1.0, size=(k, n)) + 1000.0
@@ -944,9 +991,11 @@ def consensus_segmentation(
     -------
     SegmentationResult
     """
-    _choice("atom_weights", atom_weights, WEIGHTINGS)
-    _choice("confidence", confidence, CONFIDENCES)
-    _choice("connectivity", connectivity, CONNECTIVITIES)
+    validate({"n_segments": n_segments, "atom_weights": atom_weights, "tol": tol,
+              "max_iter": max_iter, "mode": mode, "batch_size": batch_size,
+              "refresh_every": refresh_every, "confidence": confidence,
+              "connectivity": connectivity, "max_atoms": max_atoms,
+              "keep_ensemble": keep_ensemble}, CONSENSUS_CONSTRAINTS, source)
     x = np.asarray(features, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
@@ -1103,6 +1152,9 @@ def segment_mesh(
     from torch_awft.geometry.mesh import Mesh, load_mesh
     from torch_awft.nn.descriptors import compute_descriptor  # torch side, imported on use
 
+    validate({"n_segments": n_segments, "frames": frames, "scaling": scaling,
+              "max_columns": max_columns, "jobs": jobs, **kwargs}, SEGMENT_CONSTRAINTS,
+             "segment_mesh")
     if not isinstance(mesh, Mesh):
         mesh = load_mesh(*mesh) if isinstance(mesh, tuple) else load_mesh(mesh)
     t0 = time.perf_counter()
@@ -1305,3 +1357,16 @@ def run_segment(args: Any) -> int:
     if failed:
         print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
     return 1 if failed else 0
+
+
+register("prepare_features", FEATURE_CONSTRAINTS,
+         lambda name, value: prepare_features(np.ones((3, 2)), **{name: value}))
+register("KMeansEnsemble", ENSEMBLE_CONSTRAINTS,
+         lambda name, value: KMeansEnsemble(**{name: value}))
+register("solve_consensus", SOLVER_CONSTRAINTS,
+         lambda name, value: solve_consensus(None, None, **{"n_clusters": 2, name: value}))
+register("consensus_segmentation", CONSENSUS_CONSTRAINTS,
+         lambda name, value: consensus_segmentation(np.ones((3, 2)),
+                                                    **{"n_segments": 2, name: value}))
+register("segment_mesh", SEGMENT_CONSTRAINTS,
+         lambda name, value: segment_mesh(None, **{"n_segments": 2, name: value}))

@@ -382,6 +382,40 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cli_constraints() -> dict[str, list]:
+    """Constraints of the numeric options, by flag: the library's own, so that the CLI, the
+    API and the YAML accept and reject the same values (argparse only converts the type)."""
+    from torch_awft._validation import Interval
+    from torch_awft.apps.saliency import DETECT_CONSTRAINTS, PIPELINE_CONSTRAINTS
+    from torch_awft.apps.segmentation import (
+        ENSEMBLE_CONSTRAINTS,
+        FEATURE_CONSTRAINTS,
+        SEGMENT_CONSTRAINTS,
+    )
+    from torch_awft.geometry.precompute import CONSTRAINTS as PRECOMPUTE
+    from torch_awft.spectral.fmaps import SETTINGS_CONSTRAINTS as FMAP
+
+    positive = [Interval(int, 1, None), None]
+    return {
+        "--jobs": PRECOMPUTE["jobs"], "--k": [*PRECOMPUTE["k"], None], "--workers": positive,
+        "--limit-pairs": positive, "--fmap-k": FMAP["k"], "--zoomout-to": FMAP["zoomout_to"],
+        "--zoomout-step": FMAP["zoomout_step"], "--segments": positive,
+        "--max-columns": FEATURE_CONSTRAINTS["max_columns"],
+        "--runs": ENSEMBLE_CONSTRAINTS["n_runs"], "--max-iter": SEGMENT_CONSTRAINTS["max_iter"],
+        "--seed": [Interval(int, 0, None)], "--nms-radius": DETECT_CONSTRAINTS["nms_radius"],
+        "--final-threshold": PIPELINE_CONSTRAINTS["final_threshold"],
+    }
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Validate the parsed options before any work starts (one-line ConfigError)."""
+    from torch_awft._validation import validate
+
+    given = {flag: getattr(args, flag[2:].replace("-", "_"))
+             for flag in cli_constraints() if hasattr(args, flag[2:].replace("-", "_"))}
+    validate(given, cli_constraints(), f"torch-awft {args.command}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="torch-awft",
@@ -473,6 +507,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.verbose < 2:  # Dask's cluster chatter (worker start/stop) only with -vv
         logging.getLogger("distributed").setLevel(max(level, logging.WARNING))
     try:
+        check_args(args)
         return int(args.func(args) or 0)
     except TorchAWFTError as exc:
         print(f"error: {exc}", file=sys.stderr)

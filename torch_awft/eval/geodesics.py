@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse.csgraph import dijkstra
 
 from torch_awft._atomic import atomic_write
+from torch_awft._validation import Options, validate
 
 __all__ = [
     "CACHE_FORMAT",
@@ -127,8 +128,7 @@ def _indices(idx: ArrayLike, n: int, name: str) -> NDArray[np.int64]:
 
 
 def _check_method(method: str) -> str:
-    if method not in GEODESIC_METHODS:
-        raise ValueError(f"method must be one of {GEODESIC_METHODS}, got {method!r}")
+    validate({"method": method}, {"method": [Options(GEODESIC_METHODS)]}, "geodesics")
     return method
 
 

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from torch_awft._validation import Options, validate
 from torch_awft.eval.geodesics import GeodesicLookup, as_geodesic
 
 __all__ = [
@@ -97,11 +98,6 @@ _BLOCK_ELEMENTS = 1 << 21  # float64 elements per distance block (16 MB)
 # --------------------------------------------------------------------------------------------
 
 
-def _check_choice(name: str, value: Any, allowed: tuple) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-
-
 def normalize_descriptors(desc: ArrayLike, mode: str = "column_l2") -> NDArray[np.float64]:
     """Normalise descriptor columns before distances are taken (protocols §3.2, §3.4).
 
@@ -119,7 +115,8 @@ def normalize_descriptors(desc: ArrayLike, mode: str = "column_l2") -> NDArray[n
     -------
     ndarray of shape (n, c), float64 (a new array)
     """
-    _check_choice("normalize", mode, NORMALIZATIONS)
+    validate({"normalize": mode}, {"normalize": [Options(NORMALIZATIONS)]},
+             "normalize_descriptors")
     d = np.array(desc, dtype=np.float64)  # copy
     if d.ndim == 1:
         d = d[:, None]
@@ -474,7 +471,8 @@ def match_statistics(
     n, m = len(x), len(y)
     q, g, s = _queries(n, m, gt, queries, gt_sym)
     if negatives is not None:
-        _check_choice("negatives", negatives, ROC_NEGATIVES)
+        validate({"negatives": negatives}, {"negatives": [Options(ROC_NEGATIVES)]},
+                 "match_statistics")
     rng = np.random.default_rng(seed)
 
     near = None
@@ -925,7 +923,8 @@ class GeodesicErrors:
     def symmetric(self, mode: str = "per_map") -> NDArray[np.float64]:
         """Symmetric errors: ``"per_map"`` (default) the errors against whichever of π and
         s_Y∘π has the lower mean; ``"pointwise"`` (lenient) min(e(x), e_s(x))."""
-        _check_choice("symmetric", mode, SYMMETRIC_MODES)
+        validate({"symmetric": mode}, {"symmetric": [Options(SYMMETRIC_MODES)]},
+                 "GeodesicErrors")
         self._need_sym()
         if mode == "pointwise":
             return np.minimum(self.exact, self.mirrored)

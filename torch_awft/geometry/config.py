@@ -7,19 +7,35 @@ A YAML file maps onto :class:`PrecomputeConfig`; an unknown key or an out-of-ran
 from __future__ import annotations
 
 import math
+import tempfile
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from torch_awft._validation import Boolean, Interval, ListOf, Options, register, validate
 from torch_awft.errors import ConfigError
 
-__all__ = ["PrecomputeConfig", "load_config"]
+__all__ = ["PRECOMPUTE_CONSTRAINTS", "PrecomputeConfig", "load_config"]
 
 _FRAMES = ("aligned", "reference")
 _METHODS = ("auto", "eigsh", "dense", "fast")
 _DTYPES = ("float32", "float64")
+
+#: Constraints of the precompute parameters, shared by :class:`PrecomputeConfig`, its YAML
+#: files, :func:`torch_awft.precompute` (θ there in radians) and the CLI.
+PRECOMPUTE_CONSTRAINTS = {
+    "alphas": [ListOf(Interval(float, 0, None))],
+    "thetas_deg": [ListOf(Interval(float, None, None))],
+    "k": [Interval(int, 1, None)],
+    "frames": [Options(_FRAMES)],
+    "include_isotropic": [Boolean()],
+    "smoothing": [Interval(int, 0, None)],
+    "eigen_method": [Options(_METHODS)],
+    "sigma": [Interval(float, None, 0, closed="neither")],  # W is negative semidefinite
+    "cache_dtype": [Options(_DTYPES)],
+}
 
 
 @dataclass(frozen=True)
@@ -51,29 +67,12 @@ class PrecomputeConfig:
     source: str = field(default="<defaults>", compare=False)
 
     def __post_init__(self) -> None:
-        where = self.source
-
-        def bad(key: str, allowed: str, got: Any) -> ConfigError:
-            return ConfigError(f"{where}: '{key}' must be {allowed}, got {got!r}")
-
+        validate({f.name: getattr(self, f.name) for f in fields(self)}, PRECOMPUTE_CONSTRAINTS,
+                 "PrecomputeConfig" if self.source == "<defaults>" else self.source)
         object.__setattr__(self, "alphas", tuple(float(a) for a in self.alphas))
         object.__setattr__(self, "thetas_deg", tuple(float(t) for t in self.thetas_deg))
-        if any(not math.isfinite(a) or a < 0 for a in self.alphas):
-            raise bad("alphas", "a list of finite numbers >= 0", self.alphas)
-        if any(not math.isfinite(t) for t in self.thetas_deg):
-            raise bad("thetas_deg", "a list of finite angles in degrees", self.thetas_deg)
-        if not isinstance(self.k, int) or self.k < 1:
-            raise bad("k", "an integer >= 1", self.k)
-        if self.frames not in _FRAMES:
-            raise bad("frames", f"one of {_FRAMES}", self.frames)
-        if self.eigen_method not in _METHODS:
-            raise bad("eigen_method", f"one of {_METHODS}", self.eigen_method)
-        if self.cache_dtype not in _DTYPES:
-            raise bad("cache_dtype", f"one of {_DTYPES}", self.cache_dtype)
-        if not isinstance(self.smoothing, int) or self.smoothing < 0:
-            raise bad("smoothing", "an integer >= 0", self.smoothing)
-        if not (math.isfinite(self.sigma) and self.sigma < 0):
-            raise bad("sigma", "a negative number (W is negative semidefinite)", self.sigma)
+        object.__setattr__(self, "k", int(self.k))
+        object.__setattr__(self, "smoothing", int(self.smoothing))
 
     @property
     def thetas(self) -> tuple[float, ...]:
@@ -154,3 +153,16 @@ def load_config(path: str | Path) -> PrecomputeConfig:
         return PrecomputeConfig(**data, source=str(path))
     except TypeError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def _yaml_factory(name: str, value: Any) -> PrecomputeConfig:
+    """A :class:`PrecomputeConfig` read from a YAML file that sets ``name: value``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bad.yaml"
+        path.write_text(yaml.safe_dump({name: value}))
+        return load_config(path)
+
+
+register("PrecomputeConfig", PRECOMPUTE_CONSTRAINTS,
+         lambda name, value: PrecomputeConfig(**{name: value}))
+register("precompute YAML", PRECOMPUTE_CONSTRAINTS, _yaml_factory)

@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from torch_awft._validation import Interval, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache, cache_key
-from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.config import PRECOMPUTE_CONSTRAINTS, PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.eigen import eigenpairs_many
 from torch_awft.geometry.frames import face_directions, face_frames
@@ -29,6 +30,13 @@ __all__ = ["key_params", "operator_configs", "precompute", "stiffness_matrices"]
 
 log = logging.getLogger(__name__)
 MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
+
+#: The keyword parameters of :func:`precompute` (θ in radians, ``jobs`` worker processes).
+CONSTRAINTS = {
+    **{k: c for k, c in PRECOMPUTE_CONSTRAINTS.items() if k not in ("thetas_deg", "cache_dtype")},
+    "thetas": PRECOMPUTE_CONSTRAINTS["thetas_deg"],
+    "jobs": [Interval(int, 1, None)],
+}
 
 
 def operator_configs(
@@ -170,8 +178,12 @@ def precompute(
         smoothing, sigma, eigen_method = config.smoothing, config.sigma, config.eigen_method
         if cache is not None and not isinstance(cache, BasesCache):
             cache = BasesCache(cache, dtype=config.cache_dtype)
-    if frames not in ("aligned", "reference"):
-        raise ValueError(f"frames must be 'aligned' or 'reference', got {frames!r}")
+    # a one-shot iterator (generator) is read once here; anything else is checked as given
+    alphas, thetas = (list(x) if hasattr(x, "__next__") else x for x in (alphas, thetas))
+    validate({"alphas": alphas, "thetas": thetas, "k": k, "frames": frames,
+              "include_isotropic": include_isotropic, "smoothing": smoothing, "sigma": sigma,
+              "eigen_method": eigen_method, "jobs": jobs}, CONSTRAINTS, "precompute")
+    k, smoothing = int(k), int(smoothing)
     m = _as_mesh(mesh)
     configs = operator_configs(alphas, thetas, include_isotropic)
     if cache is not None and not isinstance(cache, BasesCache):
@@ -201,3 +213,9 @@ def precompute(
         bases = SpectralBases(mass, bases.area, bases.configs, bases.evals,
                               bases.evecs.astype(cache.dtype, copy=False), bases.meta)
     return bases
+
+
+# a tetrahedron: the generated validation test never gets past the parameter check
+_TET = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+        np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+register("precompute", CONSTRAINTS, lambda name, value: precompute(_TET, **{name: value}))

@@ -2,8 +2,8 @@
 
 Layer 4 (torch). :class:`AWFTLayer` wraps the pure functions of :mod:`torch_awft.nn.transform`;
 :func:`collate_bases` stacks the :class:`~torch_awft.geometry.bases.SpectralBases` of several
-shapes into a :class:`BatchedBases` of padded tensors (padded vertices have zero mass, zero eigenvector rows
-and ``mask = False``; they contribute nothing and come out as zeros).
+shapes into a :class:`BatchedBases` of padded tensors (padded vertices have zero mass,
+zero eigenvector rows and ``mask = False``; they contribute nothing and come out as zeros).
 """
 
 from __future__ import annotations
@@ -16,10 +16,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from torch_awft.errors import ConfigError
+from torch_awft._validation import Boolean, Interval, ListOf, Options, invalid, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.nn.transform import (
     DEFAULT_CHUNK_ELEMENTS,
+    TRANSFORM_CONSTRAINTS,
     awft_coefficients,
     channel_labels,
     heat_window,
@@ -32,6 +33,21 @@ __all__ = ["AWFTLayer", "BatchedBases", "collate_bases", "collate_functions", "s
 
 OperatorLike = OperatorConfig | tuple[float, float]
 
+_OUTPUTS = ("twp", "coeffs", "abs", "squared")
+_WINDOWS = ("heat", "rbf")
+
+#: Options of :class:`AWFTLayer` (the functional transform's plus the layer's own).
+LAYER_CONSTRAINTS = {
+    **TRANSFORM_CONSTRAINTS,
+    "taus": [ListOf(Interval(float, 0, None, closed="neither"), min_len=1),
+             Interval(float, 0, None, closed="neither")],
+    "n_eig": [Interval(int, 1, None), None],
+    "output": [Options(_OUTPUTS)],
+    "window": [Options(_WINDOWS)],
+    "learn_tau": [Boolean()],
+    "n_window_params": [Interval(int, 1, None)],
+}
+
 
 def _canon(op: Any) -> OperatorConfig:
     if isinstance(op, OperatorConfig):
@@ -39,10 +55,8 @@ def _canon(op: Any) -> OperatorConfig:
     try:
         alpha, theta = op
     except (TypeError, ValueError):
-        raise ConfigError(
-            f"operators: each entry must be OperatorConfig or an (alpha, theta) pair "
-            f"(theta in radians), got {op!r}"
-        ) from None
+        raise invalid("AWFTLayer", "operators", "a list of OperatorConfig or (alpha, theta) "
+                      "pairs (theta in radians)", op) from None
     return canonical_config(alpha, theta)
 
 
@@ -319,8 +333,8 @@ class AWFTLayer(nn.Module):
     ``module.float()`` / ``.to(dtype)`` cast them like any buffer/parameter.
     """
 
-    OUTPUTS = ("twp", "coeffs", "abs", "squared")
-    WINDOWS = ("heat", "rbf")
+    OUTPUTS = _OUTPUTS
+    WINDOWS = _WINDOWS
 
     def __init__(
         self,
@@ -339,29 +353,14 @@ class AWFTLayer(nn.Module):
         checkpoint: bool = False,
     ) -> None:
         super().__init__()
-        taus_t = torch.as_tensor(taus, dtype=torch.float64).reshape(-1)
-        if taus_t.numel() == 0 or not bool(torch.all(torch.isfinite(taus_t) & (taus_t > 0))):
-            raise ConfigError(
-                f"AWFTLayer: taus must be a non-empty list of finite values > 0, got {taus!r}"
-            )
-        if n_eig is not None and (int(n_eig) != n_eig or n_eig < 1):
-            raise ConfigError(f"AWFTLayer: n_eig must be an int >= 1 or None, got {n_eig!r}")
-        if output not in self.OUTPUTS:
-            raise ConfigError(f"AWFTLayer: output must be one of {self.OUTPUTS}, got {output!r}")
-        if window not in self.WINDOWS:
-            raise ConfigError(f"AWFTLayer: window must be one of {self.WINDOWS}, got {window!r}")
-        if int(freq0) != freq0 or freq0 < 0:
-            raise ConfigError(f"AWFTLayer: freq0 must be an int >= 0, got {freq0!r}")
+        validate({"taus": taus, "n_eig": n_eig, "output": output, "normalize": normalize,
+                  "freq0": freq0, "learn_tau": learn_tau, "window": window,
+                  "n_window_params": n_window_params, "chunk_size": chunk_size,
+                  "max_chunk_elements": max_chunk_elements, "checkpoint": checkpoint},
+                 LAYER_CONSTRAINTS, "AWFTLayer")
         if n_eig is not None and freq0 >= n_eig:
-            raise ConfigError(f"AWFTLayer: freq0={freq0} must be < n_eig={n_eig}")
-        if window == "rbf" and (int(n_window_params) != n_window_params or n_window_params < 1):
-            raise ConfigError(
-                f"AWFTLayer: n_window_params must be an int >= 1, got {n_window_params!r}"
-            )
-        if chunk_size is not None and (int(chunk_size) != chunk_size or chunk_size < 1):
-            raise ConfigError(
-                f"AWFTLayer: chunk_size must be an int >= 1 or None, got {chunk_size!r}"
-            )
+            raise invalid("AWFTLayer", "freq0", f"< n_eig = {n_eig}", freq0)
+        taus_t = torch.as_tensor(taus, dtype=torch.float64).reshape(-1)
         self.n_eig = None if n_eig is None else int(n_eig)
         self.output = output
         self.normalize = bool(normalize)
@@ -626,3 +625,6 @@ class AWFTLayer(nn.Module):
                 s = s * s
             out = normalize_channels(s, bmask, dim=1) if self.normalize else s
         return out[0] if unbatched else out
+
+
+register("AWFTLayer", LAYER_CONSTRAINTS, lambda name, value: AWFTLayer(**{name: value}))

@@ -49,6 +49,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from torch_awft._validation import Boolean, Interval, register, validate
+
 __all__ = [
     "DEFAULT_CHUNK_ELEMENTS",
     "awft_coefficients",
@@ -66,6 +68,15 @@ __all__ = [
 #: Default bound on the elements of the largest per-chunk temporary (32 MB in float64; larger
 #: chunks were slower on CPU, each one being a fresh allocation).
 DEFAULT_CHUNK_ELEMENTS = 2**22
+
+#: Options of the functional transforms (and of :class:`~torch_awft.nn.layer.AWFTLayer`).
+TRANSFORM_CONSTRAINTS = {
+    "freq0": [Interval(int, 0, None)],
+    "normalize": [Boolean()],
+    "chunk_size": [Interval(int, 1, None), None],
+    "max_chunk_elements": [Interval(int, 1, None)],
+    "checkpoint": [Boolean()],
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -524,6 +535,8 @@ def awft_coefficients(
     -------
     Tensor of shape (B, O, T, F, N, K), dtype of ``evecs`` (no leading B for unbatched input)
     """
+    validate({"freq0": freq0, "chunk_size": chunk_size, "max_chunk_elements": max_chunk_elements,
+              "checkpoint": checkpoint}, TRANSFORM_CONSTRAINTS, "awft_coefficients")
     squeeze, evecs, evals, mass, f, window, mask, area64 = _prepare(
         evecs, evals, mass, f, taus, area, mask, freq0, window
     )
@@ -605,6 +618,9 @@ def total_weighted_power(
         Channel ``c = (t·O + o)·F + f`` (τ → operator → function). Padded / masked-out
         vertices are 0. Unbatched input gives (N, C).
     """
+    validate({"freq0": freq0, "chunk_size": chunk_size, "max_chunk_elements": max_chunk_elements,
+              "checkpoint": checkpoint, "normalize": normalize}, TRANSFORM_CONSTRAINTS,
+             "total_weighted_power")
     squeeze, evecs, evals, mass, f, window, mask, area64 = _prepare(
         evecs, evals, mass, f, taus, area, mask, freq0, window
     )
@@ -692,3 +708,13 @@ def channel_labels(
                     d["name"] = name
                     out.append(d)
     return out
+
+
+def _tiny_transform(name: str, value: Any) -> Tensor:
+    """total_weighted_power on a 4-vertex, 3-eigenpair input with one option set."""
+    evecs, evals = torch.eye(4, 3, dtype=torch.float64), torch.tensor([0.0, 1.0, 2.0])
+    return total_weighted_power(evecs[None], evals[None], torch.ones(4), torch.ones(4, 1),
+                                taus=[0.1], **{name: value})
+
+
+register("total_weighted_power", TRANSFORM_CONSTRAINTS, _tiny_transform)

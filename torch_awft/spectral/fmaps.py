@@ -47,6 +47,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from torch_awft._validation import Interval, Options, Satisfies, register, validate
+
 __all__ = [
     "FmapProblem",
     "FmapSettings",
@@ -372,6 +374,14 @@ def spectral_shape(
 # --------------------------------------------------------------------------------------------
 
 
+_WEIGHT = [Interval(float, 0, None)]
+WEIGHTS_CONSTRAINTS = {
+    "descriptor": _WEIGHT, "laplacian": _WEIGHT, "commutativity": _WEIGHT,
+    "orientation": _WEIGHT, "mask": [Options(("resolvent", "squared"))],
+    "gamma": [Interval(float, 0, None, closed="neither")],
+}
+
+
 @dataclass(frozen=True)
 class FmapWeights:
     """Relative weights of the energy terms, scaled as pyFM's ``fit(normalize_weights=False)``.
@@ -389,6 +399,9 @@ class FmapWeights:
     orientation: float = 0.0
     mask: str = "resolvent"
     gamma: float = 0.5
+
+    def __post_init__(self) -> None:
+        validate(vars(self), WEIGHTS_CONSTRAINTS, "FmapWeights")
 
 
 @dataclass(frozen=True, eq=False)
@@ -796,6 +809,16 @@ def zoomout_energy(
 # --------------------------------------------------------------------------------------------
 
 
+SETTINGS_CONSTRAINTS = {
+    "k": [Interval(int, 1, None)],
+    "zoomout_to": [Interval(int, 1, None)],
+    "zoomout_step": [Interval(int, 1, None)],
+    "method": [Options(("auto", "rows", "exact", "lbfgs"))],
+    "weights": [Satisfies(lambda w: isinstance(w, FmapWeights), "an FmapWeights",
+                          examples=[{"descriptor": 1.0}])],
+}
+
+
 @dataclass(frozen=True)
 class FmapSettings:
     """The axiomatic pipeline: a ``k × k`` map from descriptors, then optionally ZoomOut.
@@ -817,6 +840,9 @@ class FmapSettings:
     zoomout_to: int = 100
     zoomout_step: int = 5
     method: str = "auto"
+
+    def __post_init__(self) -> None:
+        validate(vars(self), SETTINGS_CONSTRAINTS, "FmapSettings")
 
 
 def match_shapes(
@@ -853,3 +879,8 @@ def match_shapes(
     _, p2p = zoomout(c_yx, shape_y.evecs, shape_x.evecs, shape_x.mass, k_final=zoomout_to,
                      step=zoomout_step)
     return p2p
+
+
+register("FmapWeights", WEIGHTS_CONSTRAINTS, lambda name, value: FmapWeights(**{name: value}))
+register("FmapSettings", SETTINGS_CONSTRAINTS,
+         lambda name, value: FmapSettings(**{name: value}))

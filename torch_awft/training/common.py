@@ -24,7 +24,7 @@ from torch_awft.geometry.config import read_yaml_mapping
 
 __all__ = [
     "atomic_text", "atomic_torch", "attach_log_file", "console_logging", "descriptor_code_hash",
-    "invalid_value", "layered_config", "lr_factor", "plain", "resolve_cache", "semantic_diff",
+    "layered_config", "lr_factor", "plain", "resolve_cache", "semantic_diff",
     "write_metrics",
 ]
 
@@ -97,14 +97,6 @@ def attach_log_file(log: logging.Logger, out_dir: Path) -> logging.Handler:
     if log.getEffectiveLevel() > logging.INFO:
         log.setLevel(logging.INFO)
     return handler
-
-
-def invalid_value(cfg: Mapping[str, Any], where: str, key: str, allowed: str) -> ConfigError:
-    """``ConfigError`` for the dotted ``key`` of ``cfg``: what it must be and what it is."""
-    val: Any = cfg
-    for p in key.split("."):
-        val = val[p]
-    return ConfigError(f"{where}: '{key}' must be {allowed}, got {val!r}")
 
 
 @functools.lru_cache(maxsize=1)

@@ -102,6 +102,8 @@ import torch
 import yaml
 
 from torch_awft._atomic import atomic_write
+from torch_awft._validation import Boolean, Interval, ListOf, Options, Satisfies, register
+from torch_awft._validation import validate as validate_options
 from torch_awft.errors import ConfigError
 from torch_awft.training.common import (
     atomic_text,
@@ -109,7 +111,6 @@ from torch_awft.training.common import (
     attach_log_file,
     console_logging,
     descriptor_code_hash,
-    invalid_value,
     layered_config,
     lr_factor,
     plain,
@@ -214,48 +215,74 @@ def load_training_config(
     return cfg
 
 
-def _validate(cfg: dict[str, Any], where: str) -> None:
-    bad = functools.partial(invalid_value, cfg, where)
-
-    if cfg["dataset"] not in _DATASETS:
-        raise bad("dataset", f"one of {_DATASETS}")
-    if cfg["model"] not in _MODELS:
-        raise bad("model", f"one of {_MODELS}")
-    if cfg["frames"] not in ("aligned", "reference"):
-        raise bad("frames", "'aligned' or 'reference'")
-    if cfg["k"] is not None and (not isinstance(cfg["k"], int) or cfg["k"] < 1):
-        raise bad("k", "an integer >= 1 or null")
-    t, v = cfg["train"], cfg["val"]
-    for key in ("epochs", "triplets_per_pair", "steps_per_pair", "hard_start_epoch"):
-        if not isinstance(t[key], int) or t[key] < (0 if key == "epochs" else 1):
-            raise bad(f"train.{key}", "a positive integer")
-    if t["pairs_per_epoch"] is not None and (
-        not isinstance(t["pairs_per_epoch"], int) or t["pairs_per_epoch"] < 1
-    ):
-        raise bad("train.pairs_per_epoch", "a positive integer or null")
-    if t["loss"] not in ("triplet", "contrastive"):
-        raise bad("train.loss", "'triplet' or 'contrastive'")
-    if t["lr_schedule"] not in ("constant", "cosine"):
-        raise bad("train.lr_schedule", "'constant' or 'cosine'")
-    for key in ("radius", "margin", "lr"):
-        if not isinstance(t[key], (int, float)) or not t[key] > 0:
-            raise bad(f"train.{key}", "a number > 0")
-    hard = t["hard"] or {}
+def _hard_fractions(hard: Any) -> bool:
     if not isinstance(hard, Mapping) or any(k not in _HARD for k in hard):
-        raise bad("train.hard", f"a mapping from {_HARD} to fractions")
-    if any(not 0 <= float(x) <= 1 for x in hard.values()) or sum(map(float, hard.values())) > 1:
-        raise bad("train.hard", "fractions in [0, 1] summing to at most 1")
-    t["hard"] = {k: float(x) for k, x in hard.items()}
-    if v["normalize"] not in ("column_l2", "zscore", "none"):
-        raise bad("val.normalize", "one of column_l2, zscore, none")
-    for key in ("n_pairs", "n_queries"):
-        if v[key] is not None and (not isinstance(v[key], int) or v[key] < 1):
-            raise bad(f"val.{key}", "a positive integer or null")
-    if cfg["window"]["window"] not in ("heat", "rbf"):
-        raise bad("window.window", "'heat' or 'rbf'")
-    if not isinstance(cfg["head"]["hidden"], (list, tuple)):
-        raise bad("head.hidden", "a list of layer sizes")
+        return False
+    fractions = ListOf(Interval(float, 0, 1))
+    return fractions.is_satisfied_by(list(hard.values())) and sum(hard.values()) <= 1
+
+
+_INT1, _REAL_POS = [Interval(int, 1, None)], [Interval(float, 0, None, closed="neither")]
+_SEED = [Interval(int, 0, None)]
+
+#: Constraints of the training config (dotted keys), for the API, the YAML and the CLI.
+CONSTRAINTS = {
+    "dataset": [Options(_DATASETS)],
+    "model": [Options(_MODELS)],
+    "frames": [Options(("aligned", "reference"))],
+    "k": [*_INT1, None],
+    "descriptor_cache": [Boolean()],
+    "seed": _SEED,
+    "threads": [*_INT1, None],
+    **{f"{g}.{key}": c for g in ("synthetic", "synthetic_val") for key, c in (
+        ("n_subjects", _INT1), ("n_poses", _INT1), ("resolution", [Interval(int, 0, 4)]),
+        ("seed", _SEED), ("pose_scale", [Interval(float, 0, None)]))},
+    "head.out_channels": _INT1,
+    "head.hidden": [ListOf(Interval(int, 1, None))],
+    "head.dropout": [Interval(float, 0, 1, closed="left")],
+    "head.log_input": [Boolean()],
+    "head.eps": _REAL_POS,
+    "window.learn_tau": [Boolean()],
+    "window.window": [Options(("heat", "rbf"))],
+    "window.n_window_params": _INT1,
+    "window.lr": _REAL_POS,
+    "window.checkpoint": [Boolean()],
+    "train.epochs": [Interval(int, 0, None)],
+    "train.pairs_per_epoch": [*_INT1, None],
+    "train.steps_per_pair": _INT1,
+    "train.triplets_per_pair": _INT1,
+    "train.radius": _REAL_POS,
+    "train.hard": [Satisfies(_hard_fractions,
+                             f"a mapping from {_HARD} to fractions in [0, 1] summing to <= 1",
+                             examples=[{"descriptor": 0.8, "symmetric": 0.8}, {"x": 0.1}, 1]),
+                   None],
+    "train.hard_start_epoch": _INT1,
+    "train.loss": [Options(("triplet", "contrastive"))],
+    "train.margin": _REAL_POS,
+    "train.lr": _REAL_POS,
+    "train.weight_decay": [Interval(float, 0, None)],
+    "train.lr_schedule": [Options(("constant", "cosine"))],
+    "train.lr_min_factor": [Interval(float, 0, 1)],
+    "train.grad_clip": [*_REAL_POS, None],
+    "train.input_noise": [Interval(float, 0, None)],
+    "val.n_pairs": [*_INT1, None],
+    "val.n_queries": [*_INT1, None],
+    "val.normalize": [Options(("column_l2", "zscore", "none"))],
+    "val.seed": _SEED,
+}
+# synthetic_val's null means "as in synthetic"
+for _key in ("n_subjects", "n_poses", "resolution", "pose_scale"):
+    CONSTRAINTS[f"synthetic_val.{_key}"] = [*CONSTRAINTS[f"synthetic_val.{_key}"], None]
+
+
+def _validate(cfg: dict[str, Any], where: str) -> None:
+    validate_options(cfg, CONSTRAINTS, where)
+    cfg["train"]["hard"] = {k: float(x) for k, x in (cfg["train"]["hard"] or {}).items()}
     cfg["head"]["hidden"] = [int(h) for h in cfg["head"]["hidden"]]
+
+
+register("training config", CONSTRAINTS,
+         lambda name, value: load_training_config(overrides={name: value}))
 
 
 # ---------------------------------------------------------------------------------------------
