@@ -9,10 +9,10 @@ are. With one annotator WME equals FNE.
 Methods (all through the same geodesics, NMS and curve code):
 
 * ``AWFT``, ``AWFT2``: 60 TWP maps (α = 300, 12 θ, 5 τ, K = 200), NMS 0.03 / 0.06 D_M, with
-  the protocol's input function ``log(|H| + ε)``;
+  the literal input function ``log(|H| + ε)`` of protocols §2.1 (``offset="none"``);
 * ``WFT``: the same with the isotropic operator alone (5 maps), NMS 0.03;
 * ``AWFT-eps``, ``AWFT2-eps``, ``WFT-eps``: the same with ``log(1 + |H|/ε)`` (``offset="eps"``,
-  see :mod:`torch_awft.apps.saliency`);
+  the library default, see :mod:`torch_awft.apps.saliency`);
 * ``MeanCurv``, ``HKS``, ``MeshSaliency``: classical baselines (``|H|``; HKS at t = 0.0055;
   Lee et al. 2005), NMS 0.03.
 

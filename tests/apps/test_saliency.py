@@ -270,14 +270,14 @@ def test_nms_on_sphere(meshes):
 
 def test_saliency_function_variants(star):
     mesh = star[0]
-    f = saliency_function(mesh)
-    assert f.shape == (mesh.n_vertices,) and np.all(np.isfinite(f))
-    assert f.max() < 0  # the caveat of the module docstring: log(|H| + ε) < 0
-    fe = saliency_function(mesh, offset="eps")
-    np.testing.assert_allclose(fe, f - f.min() + fe.min(), atol=1e-9)  # a constant shift
+    fe = saliency_function(mesh)  # the default: log(1 + |H|/ε) (protocols §2.1)
+    assert fe.shape == (mesh.n_vertices,) and np.all(np.isfinite(fe))
     assert fe.min() >= 0
+    f = saliency_function(mesh, offset="none")  # the literal log(|H| + ε)
+    assert f.max() < 0  # the caveat of the module docstring: log(|H| + ε) < 0
+    np.testing.assert_allclose(fe, f - f.min() + fe.min(), atol=1e-9)  # a constant shift
     fc = saliency_function(mesh, negative="clip")
-    assert np.all(fc <= f + 1e-12)
+    assert np.all(fc <= fe + 1e-12)
     with pytest.raises(ValueError, match="negative"):
         saliency_function(mesh, negative="bogus")
 
@@ -307,9 +307,7 @@ def test_maps_shape_and_norm(star):
 def test_detector_finds_star_tips(star):
     mesh, bases, tips, geo = star
     d_m = geo.diameter()
-    pipe = SaliencyPipeline(
-        mesh, bases, thetas=STAR_THETAS, geodesics=geo, function_kw={"offset": "eps"}
-    )
+    pipe = SaliencyPipeline(mesh, bases, thetas=STAR_THETAS, geodesics=geo)  # default f
     res = pipe.detect("awft")
     d = geo.distances(tips)[:, res.points] / d_m  # (6, P)
     assert np.all(d.min(axis=1) <= 0.02)  # every tip has a detection on it
@@ -322,15 +320,16 @@ def test_detector_finds_star_tips(star):
     dd = geo.distances(res2.points)[:, res2.points] / d_m
     assert np.all(dd[~np.eye(res2.points.size, dtype=bool)] > 0.06)
     # the isotropic WFT variant also lands on the tips
-    wft = detect_salient_points(mesh, bases, method="wft", function_kw={"offset": "eps"})
+    wft = detect_salient_points(mesh, bases, method="wft")
     assert len(wft.map_specs) == 5
     assert np.all(geo.distances(tips)[:, wft.points].min(axis=1) / d_m <= 0.02)
 
 
-def test_protocol_input_function_prefers_flat_regions(star):
+def test_literal_input_function_prefers_flat_regions(star):
     """Documents the caveat: with ``log(|H| + ε) < 0`` the strongest detection is off the tips."""
     mesh, bases, tips, geo = star
-    res = detect_salient_points(mesh, bases, thetas=STAR_THETAS)
+    res = detect_salient_points(mesh, bases, thetas=STAR_THETAS,
+                                function_kw={"offset": "none"})
     d = geo.distances(tips)[:, res.points] / geo.diameter()
     assert d[:, 0].min() > 0.1
 

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference"
+# ``../shared/reference`` beside the project, or $AWFT_REFERENCE_ROOT (e.g. from a worktree)
+REFERENCE = Path(os.environ.get("AWFT_REFERENCE_ROOT")
+                 or Path(__file__).resolve().parents[3] / "shared" / "reference")
 CASES = ["faust_tr_reg_090", "horse"]
 ANISO = [(a, t) for a in (100, 300) for t in (45, 90, 135, 180)]
 

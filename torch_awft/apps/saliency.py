@@ -6,15 +6,15 @@ Layer 5: numpy/scipy for the detection, torch only inside :func:`saliency_maps` 
 
 Pipeline (defaults first; every "open choice" of protocols §2.1 is a keyword):
 
-1. Input function ``f = log(|H| + ε)``, ``H`` the mean curvature of
-   :func:`~torch_awft.geometry.curvature.principal_curvature` (smoothing 10), ``ε = 1e-3·mean|H|``
-   (``log_eps``). ``negative="abs"`` takes ``|H|`` (default, so concave points are as salient as
-   convex ones); ``negative="clip"`` uses ``max(H, 0)`` (concave and flat points get ``log ε``).
-   Caveat (our finding, not in the protocol): the TWP of a locally constant f is ∝ f², and
-   ``log(|H| + ε) < 0`` on real meshes (H is relative to the mean edge length), so the maps
-   peak where f is most negative, i.e. on the *flattest* regions. ``offset="eps"`` uses
-   ``log(1 + |H|/ε) = log(|H| + ε) − log ε ≥ 0`` instead, which makes the maps peak at the
-   most curved points (tips); the protocol's formula stays the default.
+1. Input function ``f = log(1 + |H|/ε)`` (``offset="eps"``, the default of protocols §2.1),
+   ``H`` the mean curvature of :func:`~torch_awft.geometry.curvature.principal_curvature`
+   (smoothing 10), ``ε = 1e-3·mean|H|`` (``log_eps``). ``negative="abs"`` takes ``|H|``
+   (default, so concave points are as salient as convex ones); ``negative="clip"`` uses
+   ``max(H, 0)``. Why not the literal ``log(|H| + ε)`` (``offset="none"``, kept as an
+   option): the TWP of a locally constant f is ∝ f², and ``log(|H| + ε) < 0`` on real meshes
+   (H is relative to the mean edge length), so those maps peak where f is most negative, i.e.
+   on the *flattest* regions; ``log(1 + |H|/ε) = log(|H| + ε) − log ε ≥ 0`` peaks at the most
+   curved points (tips), which the paper detects.
 2. One total-weighted-power map per ``(α, θ, τ)``: α = 300, θ = lπ/12 (l = 0..11),
    τ ∈ {0.0002, 0.0007, 0.001, 0.0015, 0.0055}, K = 200 → 60 maps, each of unit L2 norm.
    ``include_isotropic_map=True`` adds the isotropic operator (5 more maps; default off). The
@@ -71,6 +71,7 @@ from torch_awft._validation import Boolean, Interval, ListOf, Options, register,
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.functions import LOG_OFFSETS, log_curvature
 from torch_awft.geometry.mesh import Mesh, load_mesh
 
 __all__ = [
@@ -106,9 +107,6 @@ PAPER_TAUS: tuple[float, ...] = (0.0002, 0.0007, 0.001, 0.0015, 0.0055)
 #: NMS radius (fraction of the geodesic diameter) of each setting (protocols §2.1 open choice).
 SETTINGS: dict[str, float] = {"awft": 0.03, "awft2": 0.06}
 METHODS = ("awft", "wft")
-#: ``offset`` of :func:`saliency_function`: "eps" (default) ``log(1 + |H|/ε)``, "none" the
-#: literal ``log(|H| + ε)``.
-OFFSETS = ("eps", "none")
 BASELINES = ("mean_curvature", "hks", "mesh_saliency")
 
 MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
@@ -142,10 +140,10 @@ def saliency_function(
     smoothing: int = 10,
     log_eps: float = 1e-3,
     negative: Literal["abs", "clip"] = "abs",
-    offset: Literal["none", "eps"] = "none",
+    offset: Literal["eps", "none"] = "eps",
     curvature_mode: Literal["robust", "reference"] = "robust",
 ) -> NDArray[np.float64]:
-    """The input function ``f = log(|H| + ε)`` of protocols §2.1, ``(N,) float64``.
+    """The input function ``f = log(1 + |H|/ε)`` of protocols §2.1, ``(N,) float64``.
 
     Parameters
     ----------
@@ -156,12 +154,12 @@ def saliency_function(
         ``ε = log_eps · mean|H|`` (0 is allowed only if no H vanishes).
     negative : {"abs", "clip"}
         How ``H ≤ 0`` is handled: ``|H|`` (default) or ``max(H, 0)``.
-    offset : {"none", "eps"}
-        ``"none"`` (default, protocols §2.1 as written): ``log(|H| + ε)``, which is negative
-        wherever ``|H| + ε < 1`` — on every PSB mesh, since the curvature is relative to the
-        mean edge length. ``"eps"``: subtract ``log ε``, i.e. ``log(1 + |H|/ε) ≥ 0``. The TWP of
-        a locally constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f)
-        get the highest power, with ``"eps"`` the most curved ones (see the module docstring).
+    offset : {"eps", "none"}
+        ``"eps"`` (default, protocols §2.1's decision): ``log(1 + |H|/ε) ≥ 0``. ``"none"``: the
+        literal ``log(|H| + ε)``, which is negative wherever ``|H| + ε < 1`` — on every PSB
+        mesh, since the curvature is relative to the mean edge length. The TWP of a locally
+        constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f) get the
+        highest power, with ``"eps"`` the most curved ones (see the module docstring).
     curvature_mode : {"robust", "reference"}
         Passed to :func:`~torch_awft.geometry.curvature.principal_curvature` (oriented faces).
     """
@@ -171,12 +169,7 @@ def saliency_function(
     m = _as_mesh(mesh)
     h = principal_curvature(m.vertices, m.faces_oriented, smoothing, curvature_mode).mean
     x = np.abs(h) if negative == "abs" else np.maximum(h, 0.0)
-    eps = log_eps * float(np.mean(np.abs(h)))
-    if eps <= 0 and np.any(x <= 0):
-        raise ValueError("log of a zero curvature: use log_eps > 0")
-    if offset == "none":
-        return np.log(x + eps)
-    return np.log1p(x / eps)
+    return log_curvature(x, offset=offset, eps=log_eps * float(np.mean(np.abs(h))))
 
 
 class MapSpec(NamedTuple):
@@ -636,7 +629,7 @@ FUNCTION_CONSTRAINTS = {
     "smoothing": [Interval(int, 0, None)],
     "log_eps": [Interval(float, 0, None)],
     "negative": [Options(("abs", "clip"))],
-    "offset": [Options(OFFSETS)],
+    "offset": [Options(LOG_OFFSETS)],
     "curvature_mode": [Options(("robust", "reference"))],
 }
 
@@ -1320,7 +1313,12 @@ def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="worker processes for the eigensolves")
     p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"])
     p.add_argument("--reading", default="support", choices=["support", "argmax"])
-    p.add_argument("--final-threshold", type=float, default=0.1)
+    p.add_argument("--final-threshold", type=float, default=0.1,
+                   help="keep local maxima above this fraction of the saliency range "
+                        "(default 0.1)")
+    p.add_argument("--offset", default="eps", choices=list(LOG_OFFSETS),
+                   help="input function: eps = log(1 + |H|/eps) (default, finds tips), "
+                        "none = the literal log(|H| + eps) of protocols 2.1")
     p.add_argument("--out", "--output", "-o", dest="output", default=".",
                    help="output folder (default: .)")
     p.add_argument("--render", action="store_true", help="also write <stem>_saliency.png")
@@ -1348,6 +1346,7 @@ def cli_command(args: argparse.Namespace) -> int:
                 geodesic=args.geodesic,
                 reading=args.reading,
                 final_threshold=args.final_threshold,
+                function_kw={"offset": args.offset},
             )
         else:
             res = detect_baseline(

@@ -63,6 +63,7 @@ __all__ = [
     "hks_reference",
     "hks_reference_times",
     "input_functions",
+    "log_curvature",
     "mean_curvature",
     "normal_components",
     "shape_index",
@@ -875,6 +876,38 @@ def mean_curvature(kmin: ArrayLike, kmax: ArrayLike) -> NDArray[np.float64]:
     """Mean curvature ``(kmin + kmax)/2`` (the authors' ``Cmean``). Returns (N,) float64."""
     a, b = _as_curvatures(kmin, kmax)
     return (a + b) / 2.0
+
+
+#: ``offset`` of :func:`log_curvature`: "eps" (default) ``log(1 + x/ε)``, "none" the literal
+#: ``log(x + ε)`` of protocols §2.1.
+LOG_OFFSETS = ("eps", "none")
+
+
+def log_curvature(
+    x: ArrayLike, log_eps: float = 1e-3, offset: str = "eps", *, eps: float | None = None
+) -> NDArray[np.float64]:
+    """The saliency input function of a non-negative curvature ``x`` (e.g. ``|H|``), (N,) float64.
+
+    ``ε = log_eps · mean(x)`` unless ``eps`` gives it.  ``offset="eps"`` (default, protocols
+    §2.1's decision): ``log(1 + x/ε) ≥ 0``, largest at the most curved points (tips),
+    scale-invariant.  ``offset="none"``: the literal ``log(x + ε)``, negative wherever
+    ``x + ε < 1`` — on every PSB mesh — so that the TWP (∝ f² for a locally constant f) peaks
+    on the flattest regions; kept for comparison.
+
+    Raises
+    ------
+    ValueError
+        ``ε = 0`` while some ``x`` vanishes (a log of zero).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    eps = log_eps * float(np.mean(x)) if eps is None else float(eps)
+    if eps <= 0 and np.any(x <= 0):
+        raise ValueError("log of a zero curvature: use log_eps > 0")
+    if offset == "none":
+        return np.log(x + eps)
+    if offset == "eps":
+        return np.log1p(x / eps)
+    raise ValueError(f"offset must be one of {LOG_OFFSETS}, got {offset!r}")
 
 
 def gaussian_curvature(kmin: ArrayLike, kmax: ArrayLike) -> NDArray[np.float64]:

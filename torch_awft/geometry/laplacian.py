@@ -17,6 +17,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from torch_awft.geometry.frames import FaceFrames
+from torch_awft.geometry.normals import length_scale
 
 __all__ = ["anisotropic_stiffness", "cotangent_stiffness", "face_areas", "lumped_mass"]
 
@@ -42,8 +43,9 @@ def _stiffness(vertices: NDArray, faces: NDArray, tensors: NDArray | None) -> sp
     # unit edge leaving corner c towards c+1 and towards c+2; interior angle at c
     fwd = np.roll(corners, -1, axis=1) - corners
     bwd = np.roll(corners, -2, axis=1) - corners
-    fwd /= np.maximum(np.linalg.norm(fwd, axis=2, keepdims=True), _EPS)
-    bwd /= np.maximum(np.linalg.norm(bwd, axis=2, keepdims=True), _EPS)
+    tiny = _EPS * length_scale(vertices)  # a zero-length edge, relative to the mesh's size
+    fwd /= np.maximum(np.linalg.norm(fwd, axis=2, keepdims=True), tiny)
+    bwd /= np.maximum(np.linalg.norm(bwd, axis=2, keepdims=True), tiny)
     angle = np.arccos(np.clip((fwd * bwd).sum(axis=2), -1.0, 1.0))  # (F, 3)
     sin, cot = np.sin(angle), 1.0 / np.tan(angle)
     # unit edge opposite corner c, oriented c+1 → c+2

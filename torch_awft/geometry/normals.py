@@ -9,21 +9,30 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["face_normals", "peyre_normals"]
+__all__ = ["face_normals", "length_scale", "peyre_normals"]
 
 _EPS = np.finfo(np.float64).eps
+
+
+def length_scale(vertices: NDArray) -> float:
+    """The mesh's own length unit: its bounding-box diagonal (1 for a single point), so that
+    geometric tolerances scale with the mesh (a ×1e-6 copy is treated like the original)."""
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0))) if len(vertices) else 0.0
+    return diag if diag > 0 and np.isfinite(diag) else 1.0
 
 
 def face_normals(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     """Unit right-hand normals of the stored vertex order, ``(F, 3) float64``.
 
-    A norm below machine epsilon is replaced by 1 (as in the authors' code), so degenerate
-    faces get a zero (or tiny) normal instead of NaN.
+    A cross product below ``eps · L²`` (``L`` the :func:`length_scale`) is left unnormalised
+    (the authors' code tests against the absolute machine epsilon, which at ×1e-6 of a
+    typical mesh's size catches every face), so degenerate faces get a zero (or tiny) normal
+    instead of NaN.
     """
     v = vertices[faces]
     n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
     norm = np.linalg.norm(n, axis=1)
-    norm[norm < _EPS] = 1.0
+    norm[norm < _EPS * length_scale(vertices) ** 2] = 1.0
     return n / norm[:, None]
 
 

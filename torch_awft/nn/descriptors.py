@@ -28,7 +28,7 @@ Presets
     f = 1, τ = 0.002, α ∈ {100, 300} × θ ∈ {0, 45°, 90°, 135°}, K = 50, squared coefficients:
     400 columns, unnormalised (protocols §1.1(b); column scaling belongs to the clustering).
 ``saliency``
-    f = log(|H| + ε), ε = 1e-3·mean|H| (protocols §2.1), α = 300, θ = lπ/12 (l = 0..11),
+    f = log(1 + |H|/ε), ε = 1e-3·mean|H| (protocols §2.1's default), α = 300, θ = lπ/12 (l = 0..11),
     τ ∈ {0.0002, 0.0007, 0.001, 0.0015, 0.0055}, TWP, unnormalised: 60 maps.
 ``hks``, ``wks``, ``gps``
     Heat and wave kernel signatures (protocols §3.4 defaults, unit-area) and the Global Point
@@ -171,9 +171,8 @@ def _functions(p: DescriptorPreset, mesh: Mesh, bases: SpectralBases, frames: st
             curv = principal_curvature(mesh.vertices, mesh.faces_oriented, 10, mode="robust")
     cols = []
     for name in p.functions:
-        if name == "logH":
-            h = np.abs(curv.mean)
-            cols.append(np.log(h + 1e-3 * h.mean()))
+        if name == "logH":  # the saliency input function (default offset, protocols §2.1)
+            cols.append(fn.log_curvature(np.abs(curv.mean)))
         else:
             cols.append(fn.input_functions(
                 [name], evals=evals, evecs=evecs, mass=bases.mass,
