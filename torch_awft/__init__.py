@@ -35,6 +35,7 @@ _LAZY = {
     "collate_functions": "torch_awft.nn.layer",
     "split_batch": "torch_awft.nn.layer",
     "from_pyg": "torch_awft.nn.pyg",
+    "from_pyg_batch": "torch_awft.nn.pyg",
     "compute_descriptor": "torch_awft.nn.descriptors",
     "PRESETS": "torch_awft.nn.descriptors",
     "DescriptorHead": "torch_awft.nn.heads",

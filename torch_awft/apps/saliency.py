@@ -114,14 +114,6 @@ Reading = Literal["support", "argmax"]
 _CHUNK_ELEMENTS = 2**22  # elements of the largest (rows × N) window block (32 MB in float64)
 
 
-def _as_mesh(mesh: MeshLike) -> Mesh:
-    if isinstance(mesh, Mesh):
-        return mesh
-    if isinstance(mesh, tuple) and len(mesh) == 2:
-        return load_mesh(mesh[0], mesh[1])
-    return load_mesh(mesh)
-
-
 def _edges(faces: NDArray) -> NDArray[np.int64]:
     f = np.asarray(faces, dtype=np.int64)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -166,7 +158,7 @@ def saliency_function(
     validate({"smoothing": smoothing, "log_eps": log_eps, "negative": negative,
               "offset": offset, "curvature_mode": curvature_mode}, FUNCTION_CONSTRAINTS,
              "saliency_function")
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     h = principal_curvature(m.vertices, m.faces_oriented, smoothing, curvature_mode).mean
     x = np.abs(h) if negative == "abs" else np.maximum(h, 0.0)
     return log_curvature(x, offset=offset, eps=log_eps * float(np.mean(np.abs(h))))
@@ -255,7 +247,7 @@ def saliency_maps(
 
     from torch_awft.nn.transform import total_weighted_power
 
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     if bases.n_vertices != m.n_vertices:
         raise ValueError(f"bases have {bases.n_vertices} vertices, mesh has {m.n_vertices}")
     if specs is None:
@@ -693,7 +685,7 @@ class SaliencyPipeline:
                   "final_threshold": final_threshold, "geodesic": geodesic},
                  PIPELINE_CONSTRAINTS, "SaliencyPipeline")
         validate(function_kw or {}, FUNCTION_CONSTRAINTS, "saliency_function")
-        self.mesh = _as_mesh(mesh)
+        self.mesh = load_mesh(mesh)
         if bases.n_vertices != self.mesh.n_vertices:
             raise ValueError(
                 f"{self.mesh.source}: bases have {bases.n_vertices} vertices, "
@@ -983,7 +975,7 @@ def detect_salient_points(
               "eigen_method": eigen_method}, DETECT_CONSTRAINTS, "detect_salient_points")
     validate({"method": method, "k": k, "alphas": alphas, "thetas": thetas, "taus": taus,
               **options}, PIPELINE_CONSTRAINTS, "detect_salient_points")
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     t = time.perf_counter()
     if bases is None:
         bases = _bases_for(
@@ -1055,7 +1047,7 @@ def mesh_saliency_lee(
     signed mean curvature (``curvature`` or computed, oriented faces). Combine the columns with
     :func:`normalize_map` (done by :func:`classical_saliency`).
     """
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     v = m.vertices
     h = (
         principal_curvature(v, m.faces_oriented, smoothing, "robust").mean
@@ -1088,7 +1080,7 @@ def classical_saliency(
     scale maps combined with :func:`normalize_map`, whose local maxima use the isotropic window
     at ``tau`` (the same neighbourhood as the AWFT summed map).
     """
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     iso = bases.index(0.0, 0.0)
     if method == "mean_curvature":
         h = principal_curvature(m.vertices, m.faces_oriented, smoothing, "robust").mean
@@ -1143,7 +1135,7 @@ def detect_baseline(
               "tau": tau, "level": level, "reading": reading, "final_threshold": final_threshold,
               "geodesic": geodesic, "eigen_method": eigen_method}, BASELINE_CONSTRAINTS,
              "detect_baseline")
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     r = _nms_radius(setting, nms_radius)
     t = time.perf_counter()
     if bases is None:
@@ -1305,14 +1297,18 @@ def render_saliency(
 def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``torch-awft saliency`` (add to a subparser)."""
     p.add_argument("meshes", nargs="+", help="mesh files")
-    p.add_argument("--method", default="awft", choices=[*METHODS, *BASELINES])
-    p.add_argument("--setting", default="awft", choices=sorted(SETTINGS))
+    p.add_argument("--method", default="awft", choices=[*METHODS, *BASELINES],
+                   help="awft (default), wft (isotropic) or a classical baseline")
+    p.add_argument("--setting", default="awft", choices=sorted(SETTINGS),
+                   help="NMS radius: awft = 0.03, awft2 = 0.06 of the geodesic diameter")
     p.add_argument("--nms-radius", type=float, help="NMS radius / geodesic diameter (override)")
     p.add_argument("--k", type=int, default=200, help="eigenpairs per operator (default 200)")
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for the eigensolves")
-    p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"])
-    p.add_argument("--reading", default="support", choices=["support", "argmax"])
+    p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"],
+                   help="geodesic distances for the NMS (default dijkstra)")
+    p.add_argument("--reading", default="support", choices=["support", "argmax"],
+                   help="local-maximum rule over the point's window (default support)")
     p.add_argument("--final-threshold", type=float, default=0.1,
                    help="keep local maxima above this fraction of the saliency range "
                         "(default 0.1)")

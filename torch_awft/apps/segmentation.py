@@ -1149,14 +1149,13 @@ def segment_mesh(
     SegmentationResult, with ``params["preset"]`` and ``params["channels"]`` added.
     """
     from torch_awft.geometry.laplacian import lumped_mass
-    from torch_awft.geometry.mesh import Mesh, load_mesh
+    from torch_awft.geometry.mesh import load_mesh
     from torch_awft.nn.descriptors import compute_descriptor  # torch side, imported on use
 
     validate({"n_segments": n_segments, "frames": frames, "scaling": scaling,
               "max_columns": max_columns, "jobs": jobs, **kwargs}, SEGMENT_CONSTRAINTS,
              "segment_mesh")
-    if not isinstance(mesh, Mesh):
-        mesh = load_mesh(*mesh) if isinstance(mesh, tuple) else load_mesh(mesh)
+    mesh = load_mesh(mesh)
     t0 = time.perf_counter()
     desc, names = compute_descriptor(mesh, preset, frames=frames, cache=cache, jobs=jobs)
     t_desc = time.perf_counter() - t0
@@ -1268,19 +1267,25 @@ def add_segment_arguments(p: Any) -> None:
     p.add_argument("--preset", default="segmentation",
                    help="descriptor preset: segmentation (AWFT, default), hks, wks, gps, wft")
     p.add_argument("--cache", help="precompute cache folder for the spectral bases")
-    p.add_argument("--frames", default="aligned", choices=["aligned", "reference"])
-    p.add_argument("--scaling", default="l2", choices=list(SCALINGS))
+    p.add_argument("--frames", default="aligned", choices=["aligned", "reference"],
+                   help="frames of the anisotropic operators (default aligned)")
+    p.add_argument("--scaling", default="l2", choices=list(SCALINGS),
+                   help="feature column scaling before k-means (default l2)")
     p.add_argument("--max-columns", type=int, help="keep the first columns only (GPS: 20)")
     p.add_argument("--runs", type=int, default=100, help="base clusterings T (default 100)")
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes for the precompute and the base clusterings "
                         "(default 1; results do not depend on it)")
     p.add_argument("--max-iter", type=int, default=100_000, help="solver iterations cap")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--atom-weights", default="count", choices=list(WEIGHTINGS))
-    p.add_argument("--mode", default="sequential", choices=list(SOLVER_MODES))
-    p.add_argument("--confidence", default="max", choices=list(CONFIDENCES))
-    p.add_argument("--connectivity", default="keep", choices=list(CONNECTIVITIES))
+    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    p.add_argument("--atom-weights", default="count", choices=list(WEIGHTINGS),
+                   help="atom weights of the consensus (default count)")
+    p.add_argument("--mode", default="sequential", choices=list(SOLVER_MODES),
+                   help="solver mode (default sequential, the reference's)")
+    p.add_argument("--confidence", default="max", choices=list(CONFIDENCES),
+                   help="per-vertex confidence: max soft assignment or 1 - entropy")
+    p.add_argument("--connectivity", default="keep", choices=list(CONNECTIVITIES),
+                   help="keep segments as they are, or split disconnected ones")
     p.add_argument("--out", default=".", help="output folder (default: current folder)")
     p.add_argument("--png", action="store_true", help="also write <stem>.png")
     p.add_argument("--eval", nargs="+", metavar="SEG",

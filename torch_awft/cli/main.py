@@ -28,7 +28,9 @@ def _add_precompute_args(p: argparse.ArgumentParser) -> None:
                    help="worker processes per shape with --scheduler none (default 1)")
     p.add_argument("--k", type=int, help="eigenpairs per operator (overrides the config)")
     p.add_argument("--frames", choices=["aligned", "reference"], help="frame mode override")
-    p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"])
+    p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"],
+                   help="eigen-solver override (auto: dense for small meshes, else fast; "
+                        "eigsh: ARPACK, the parity baseline)")
     _add_scheduler_args(p)
 
 
@@ -343,9 +345,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """Synthetic humans (or FAUST with --data-root): precompute, describe with every baseline
     and untrained AWFT, train a head for a short while, evaluate, write plots and tables."""
     from torch_awft.apps.correspondence import run_evaluation
+    from torch_awft.training.common import resolve_cache
 
     out = Path(args.out)
-    cache = args.cache or str(out / "cache")
+    # the user's bases cache by default: ~350 MB of bases that later runs (and demos) reuse,
+    # instead of a fresh copy inside OUT
+    cache = str(resolve_cache(args.cache))
     methods = ["hks", "wks", "gps", "wft", "bmm", "awft"]
     quiet = ["--no-progress"] if args.quiet else []
     if args.data_root:
@@ -364,6 +369,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
         held = [i for i in range(len(ds)) if ds[i].subject >= 3]
         pairs = [(i, j) for i in held for j in held if i != j]
         extra = []
+    n_vertices = 6890 if args.data_root else 2402
+    n_shapes = len(ds) + (0 if args.data_root else 12)  # + the training shapes
+    cache_mb = n_shapes * 9 * n_vertices * 200 * 4 / 1e6  # 9 operators x K=200, float32
+    print(f"[demo] writes ~{cache_mb:.0f} MB of bases to {cache} (skipped where cached; "
+          f"--cache DIR puts them elsewhere) and ~{50 if not args.data_root else 400} MB of "
+          f"results to {out}", flush=True)
     t = time.perf_counter()
     print(f"[1/2] training a head ({config.name}) -> {out / 'train'}", flush=True)
     rc = _run_training(["--config", str(config), "--out", str(out / "train"),
@@ -377,8 +388,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     results = run_evaluation(ds, pairs, methods, out / "eval", cache=cache,
                              progress=not args.quiet)
     print(results.markdown())
+    size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file()) / 1e6
     print(f"demo finished in {time.perf_counter() - t:.0f} s; tables, curves and plots in "
-          f"{out / 'eval'}")
+          f"{out / 'eval'} ({size:.0f} MB in {out}; bases in {cache})")
     return 0
 
 
@@ -421,7 +433,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="torch-awft",
         description="Anisotropic Windowed Fourier Transform for deformable 3D shapes.",
     )
-    parser.add_argument("-v", "--verbose", action="count", default=0)
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="-v: library INFO lines (progress of long work); -vv: DEBUG, "
+                             "and Dask's own INFO lines")
+    from torch_awft import __version__
+
+    parser.add_argument("--version", action="version", version=f"torch-awft {__version__}")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -433,12 +450,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_precompute)
 
     p = sub.add_parser("describe", help="write (N, C) descriptors of meshes as .npy + .json")
-    p.add_argument("meshes", nargs="*")
+    p.add_argument("meshes", nargs="*", help="mesh files (any format trimesh reads, .mat)")
     p.add_argument("--mesh-list", help="text file with one mesh path per line")
     p.add_argument("--preset", required=True,
                    choices=["paper-awft", "paper-awft80", "paper-wft", "wft", "bmm",
-                            "segmentation", "saliency", "hks", "wks", "gps"])
-    p.add_argument("--frames", choices=["aligned", "reference"], default="aligned")
+                            "segmentation", "saliency", "hks", "wks", "gps"],
+                   help="descriptor preset (README 'Presets')")
+    p.add_argument("--frames", choices=["aligned", "reference"], default="aligned",
+                   help="aligned (sign-robust, default) or reference (the authors' frames)")
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes per shape with --scheduler none (default 1)")
@@ -449,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="correspondence metrics (CMC/ROC/CQC) of methods")
     p.add_argument("--dataset", default="synthetic",
                    help="faust, faust_r, synthetic (default) or a folder of meshes")
-    p.add_argument("--split", default="test")
+    p.add_argument("--split", default="test", help="dataset split (default test)")
     p.add_argument("--protocol", default="all_ordered",
                    help="pair protocol (faust: all_ordered, 80_to_rest; faust_r: 80-99, dataset)")
     p.add_argument("--methods", default="hks,wks,gps,wft,bmm,awft",
@@ -457,7 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", default="aligned", help="aligned, reference or both (comma)")
     p.add_argument("--data-root", help="data root (default $AWFT_DATA_ROOT)")
     p.add_argument("--cache", help="precompute cache folder")
-    p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"])
+    p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"],
+                   help="geodesic distances of the error curves (default heat)")
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "
@@ -472,7 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a descriptor head (see torch-awft train --help)",
                        add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.add_argument("rest", nargs=argparse.REMAINDER,
+                   help="the trainer's options (torch-awft train --help)")
     p.set_defaults(func=cmd_train)
 
     from torch_awft.apps.segmentation import add_segment_arguments, run_segment
@@ -490,8 +511,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="end-to-end correspondence demo on synthetic humans")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--data-root", help="run on FAUST registrations instead (slow: ~30 min)")
-    p.add_argument("--cache", help="bases cache (default OUT/cache)")
+    p.add_argument("--cache", help="bases cache (default $AWFT_CACHE_DIR or "
+                                   "~/.cache/torch_awft/bases, ~350 MB for the synthetic demo)")
     p.set_defaults(func=cmd_demo)
+    parser.subcommands = sub.choices  # name -> subparser, for errors in the subcommand's words
     return parser
 
 
@@ -501,7 +524,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
         return _run_training(argv[1:])
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # the subcommand's usage, not the top level's
+        parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
     if args.verbose < 2:  # Dask's cluster chatter (worker start/stop) only with -vv

@@ -6,14 +6,19 @@ stage, the cache, the transform and users' code.
 
 from __future__ import annotations
 
+import decimal
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["OperatorConfig", "SpectralBases", "canonical_config"]
+from torch_awft.errors import ConfigError
+
+__all__ = ["MissingOperatorError", "OperatorConfig", "SpectralBases", "canonical_config",
+           "find_operator"]
 
 
 class OperatorConfig(NamedTuple):
@@ -49,6 +54,57 @@ def canonical_config(alpha: float, theta: float) -> OperatorConfig:
     if abs(theta - math.pi) < 1e-12 or abs(theta) < 1e-12:
         theta = 0.0
     return OperatorConfig(alpha, theta)
+
+
+class MissingOperatorError(ConfigError, KeyError):
+    """The bases lack an operator that was asked for (the message names the nearest one)."""
+
+    __str__ = Exception.__str__  # not KeyError's quoted repr
+
+
+def _typed_tolerance(theta: float) -> float:
+    """Half a unit in the last decimal of ``repr(theta)`` (0.785 → 5e-4), at least 1e-9: an
+    angle typed as ``0.785`` means π/4 to the precision it was written with."""
+    exponent = decimal.Decimal(repr(float(theta))).as_tuple().exponent
+    return max(1e-9, 0.5 * 10.0 ** exponent) if isinstance(exponent, int) else 1e-9
+
+
+def find_operator(configs: Sequence[OperatorConfig], alpha: float, theta: float) -> int:
+    """Position of operator (α, θ) in ``configs`` (θ in radians, modulo π; α = 0 isotropic).
+
+    θ matches within 1e-9 rad, or within the precision either angle was written with, so that
+    bases precomputed with ``thetas=[0, 0.785, 1.571, 2.356]`` serve the presets' exact π/4
+    multiples; the nearest such operator is taken.
+
+    Raises
+    ------
+    MissingOperatorError
+        No operator matches; the message names the nearest one and what the bases hold.
+    """
+    want = canonical_config(alpha, theta)
+    best, best_d, near, near_d = -1, math.inf, -1, math.inf
+    for i, c in enumerate(configs):
+        c = canonical_config(c.alpha, c.theta)
+        d = abs(c.theta - want.theta)
+        d = min(d, math.pi - d)
+        if c.alpha == want.alpha and d <= max(_typed_tolerance(c.theta),
+                                              _typed_tolerance(want.theta)) and d < best_d:
+            best, best_d = i, d
+        score = d + abs(math.log1p(c.alpha) - math.log1p(want.alpha))
+        if score < near_d:
+            near, near_d = i, score
+    if best >= 0:
+        return best
+    nearest = f"; nearest: {_describe(configs[near])}" if near >= 0 else ""
+    raise MissingOperatorError(
+        f"operator {_describe(want)} not in the bases{nearest}; they hold "
+        f"{[c.label for c in configs]} (theta in radians: degrees * pi / 180)")
+
+
+def _describe(c: OperatorConfig) -> str:
+    if c.isotropic:
+        return "iso (alpha=0)"
+    return f"(alpha={c.alpha:g}, theta={c.theta:.6g} rad = {math.degrees(c.theta):.4g} deg)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,12 +157,8 @@ class SpectralBases:
         return int(self.evals.shape[0])
 
     def index(self, alpha: float, theta: float = 0.0) -> int:
-        """Position of operator (α, θ) in :attr:`configs` (θ modulo π, α = 0 isotropic)."""
-        want = canonical_config(alpha, theta)
-        for i, c in enumerate(self.configs):
-            if c.alpha == want.alpha and abs(c.theta - want.theta) < 1e-9:
-                return i
-        raise KeyError(f"operator (alpha={alpha}, theta={theta}) not in {self.configs}")
+        """Position of operator (α, θ) in :attr:`configs` (see :func:`find_operator`)."""
+        return find_operator(self.configs, alpha, theta)
 
     def basis(self, alpha: float, theta: float = 0.0) -> tuple[NDArray, NDArray]:
         """``(evals (K,), evecs (N, K))`` of one operator."""

@@ -966,7 +966,9 @@ def load_mesh(
           first appearance); or a MATLAB ``.mat`` file with fields ``X, Y, Z`` (N×1) and
           ``TRIV`` (F×3, 1-based), top-level or in a struct, v5/v7 via scipy, v7.3 via h5py;
         * a ``trimesh.Trimesh`` (its arrays are used as they are);
-        * the vertex array, with ``faces`` given.
+        * the vertex array, with ``faces`` given, or a ``(vertices, faces)`` pair;
+        * a :class:`Mesh` (returned as it is: it was validated when it was made).
+        These are what :func:`~torch_awft.precompute` and the apps accept as a mesh.
     faces : (F, 3) array_like of int, optional
         0-based vertex indices; only with a vertex array.
     repair : bool
@@ -991,6 +993,10 @@ def load_mesh(
     MeshWarning
         Several components, boundary edges, non-manifold vertices, repaired orientation.
     """
+    if isinstance(path_or_vertices, Mesh) and faces is None:
+        return path_or_vertices
+    if faces is None and isinstance(path_or_vertices, (tuple, list)) and len(path_or_vertices) == 2:
+        path_or_vertices, faces = path_or_vertices
     if isinstance(path_or_vertices, (str, os.PathLike)):
         if faces is not None:
             raise TypeError("load_mesh: faces must not be given together with a file path")

@@ -74,14 +74,6 @@ def key_params(
     }
 
 
-def _as_mesh(mesh: MeshLike) -> Mesh:
-    if isinstance(mesh, Mesh):
-        return mesh
-    if isinstance(mesh, tuple) and len(mesh) == 2:
-        return load_mesh(mesh[0], mesh[1])
-    return load_mesh(mesh)
-
-
 def stiffness_matrices(
     mesh: Mesh, configs: Sequence[OperatorConfig], frames: str = "aligned", smoothing: int = 10
 ) -> list[Any]:
@@ -184,7 +176,7 @@ def precompute(
               "include_isotropic": include_isotropic, "smoothing": smoothing, "sigma": sigma,
               "eigen_method": eigen_method, "jobs": jobs}, CONSTRAINTS, "precompute")
     k, smoothing = int(k), int(smoothing)
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     configs = operator_configs(alphas, thetas, include_isotropic)
     if cache is not None and not isinstance(cache, BasesCache):
         cache = BasesCache(cache)

@@ -8,6 +8,7 @@ zero eigenvector rows and ``mask = False``; they contribute nothing and come out
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -17,7 +18,12 @@ import torch
 from torch import Tensor, nn
 
 from torch_awft._validation import Boolean, Interval, ListOf, Options, invalid, register, validate
-from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.geometry.bases import (
+    OperatorConfig,
+    SpectralBases,
+    canonical_config,
+    find_operator,
+)
 from torch_awft.nn.transform import (
     DEFAULT_CHUNK_ELEMENTS,
     TRANSFORM_CONSTRAINTS,
@@ -63,16 +69,7 @@ def _canon(op: Any) -> OperatorConfig:
 def _find_operators(
     configs: Sequence[OperatorConfig], wanted: Sequence[OperatorConfig]
 ) -> list[int]:
-    have = [canonical_config(c.alpha, c.theta) for c in configs]
-    idx = []
-    for w in wanted:
-        for i, c in enumerate(have):
-            if c.alpha == w.alpha and abs(c.theta - w.theta) < 1e-9:
-                idx.append(i)
-                break
-        else:
-            raise KeyError(f"operator (alpha={w.alpha}, theta={w.theta}) not in {list(configs)}")
-    return idx
+    return [find_operator(configs, w.alpha, w.theta) for w in wanted]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,6 +240,17 @@ def collate_bases(
     )
 
 
+def _read_tensor(x: Any, **kw: Any) -> Tensor:
+    """``torch.as_tensor(x, **kw)`` for an input the library only reads: a read-only numpy
+    array (the library's meshes, bases and functions are read-only) is shared without
+    torch's "not writable" warning, since nothing writes through the tensor."""
+    if isinstance(x, np.ndarray) and not x.flags.writeable:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
+            return torch.as_tensor(x, **kw)
+    return torch.as_tensor(x, **kw)
+
+
 def collate_functions(
     functions: Sequence[Any],
     n_max: int | None = None,
@@ -250,7 +258,7 @@ def collate_functions(
     dtype: torch.dtype | None = None,
 ) -> Tensor:
     """Stack per-shape functions ``(N_b, F)`` (arrays or tensors) into zero-padded ``(B, N, F)``."""
-    ts = [torch.as_tensor(x) for x in functions]
+    ts = [_read_tensor(x) for x in functions]
     ts = [t[:, None] if t.ndim == 1 else t for t in ts]
     nf = {t.shape[1] for t in ts}
     if len(nf) != 1:
@@ -493,9 +501,9 @@ class AWFTLayer(nn.Module):
                 bases = bases.select([(o.alpha, o.theta) for o in _unique(self.operators)])
             if self.n_eig is not None:
                 bases = bases.truncate(self.n_eig)
-            evecs = torch.as_tensor(np.ascontiguousarray(bases.evecs), dtype=dtype, device=device)
-            evals = torch.as_tensor(bases.evals, dtype=torch.float64, device=device)
-            mass = torch.as_tensor(bases.mass, dtype=dtype, device=device)
+            evecs = _read_tensor(np.ascontiguousarray(bases.evecs), dtype=dtype, device=device)
+            evals = _read_tensor(bases.evals, dtype=torch.float64, device=device)
+            mass = _read_tensor(bases.mass, dtype=dtype, device=device)
             area = torch.as_tensor([float(bases.area)], dtype=torch.float64, device=device)
             configs = [canonical_config(c.alpha, c.theta) for c in bases.configs]
             return evecs[None], evals[None], mass[None], area, None, configs, True
