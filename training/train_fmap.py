@@ -734,7 +734,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                     progress=not args.no_progress, stop_after=args.stop_after)
     except (TorchAWFTError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
     if not args.quiet:
         print(f"best val err {(res.best or {}).get('val_err', float('nan')):.4f} "
               f"(epoch {(res.best or {}).get('epoch')}); {res.seconds:.1f} s; "

@@ -1271,7 +1271,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                     progress=not args.no_progress, stop_after=args.stop_after)
     except (TorchAWFTError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
     if not args.quiet and dist_from_env().is_main:
         b = res.best or {}
         print(f"val CMC@1: untrained {res.baseline.get('cmc1', float('nan')):.4f} -> "
