@@ -67,6 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._atomic import atomic_write
+from torch_awft._progress import phase, steps
 from torch_awft._validation import Boolean, Interval, ListOf, Options, register, validate
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
@@ -273,6 +274,8 @@ def saliency_maps(
     evecs = torch.as_tensor(np.ascontiguousarray(ev), dtype=dtype)
     evals = torch.as_tensor(bases.evals[ops, :kk], dtype=dtype)
     mass = torch.as_tensor(bases.mass, dtype=dtype)
+    phase("%s: %d saliency maps (%d operators x %d scales, K=%d)", m.source, len(specs),
+          len(ops), len(tau_list), kk)
     with torch.no_grad():
         p = total_weighted_power(
             evecs,
@@ -772,7 +775,9 @@ class SaliencyPipeline:
         if self._maxima is None:
             t = time.perf_counter()
             out: list[Any] = [None] * len(self.specs)
-            for op in sorted({s.operator for s in self.specs}):  # one operator cache at a time
+            operators = sorted({s.operator for s in self.specs})
+            for op in steps(operators, desc=f"{self.mesh.source}: window local maxima",
+                            unit="operator"):  # one operator cache at a time
                 cache: dict[str, Any] = {}
                 for i, s in enumerate(self.specs):
                     if s.operator == op:

@@ -88,6 +88,7 @@ from scipy.linalg.blas import dger
 from scipy.sparse.csgraph import connected_components
 
 from torch_awft._atomic import atomic_write
+from torch_awft._progress import phase, steps
 from torch_awft._validation import (
     Boolean,
     Interval,
@@ -432,7 +433,9 @@ class KMeansEnsemble:
         with process_pool(jobs) as pool:
             parts = pool.map(_ensemble_worker, [(self, x, k_lo, k_hi, [seeds[t] for t in g])
                                                 for g in groups])
-            return np.concatenate(list(parts), axis=0)
+            return np.concatenate(list(steps(parts, total=len(groups),
+                                             desc=f"k-means ensemble ({self.n_runs} runs)",
+                                             unit="group")), axis=0)
 
     def _runs(self, x: NDArray[np.float64], k_lo: int, k_hi: int,
               seeds: list[np.random.SeedSequence]) -> NDArray[np.int32]:
@@ -440,7 +443,8 @@ class KMeansEnsemble:
         n, d = x.shape
         m = max(1, math.ceil(self.subspace * d))
         out = np.empty((len(seeds), n), dtype=np.int32)
-        for t, run_seed in enumerate(seeds):
+        for t, run_seed in steps(enumerate(seeds), total=len(seeds), desc="k-means ensemble",
+                                 unit="run"):
             rng = np.random.default_rng(run_seed)
             k = int(rng.integers(k_lo, k_hi + 1))
             cols = np.sort(rng.choice(d, size=m, replace=False)) if m < d else np.arange(d)
@@ -757,6 +761,8 @@ def solve_consensus(
             last_refresh = it
             g, j_cur = _gradient_and_objective(y, coassoc, w)
             obj[it] = j_cur
+            phase("consensus solver: %d of at most %d iterations, objective %.6g", it,
+                  max_iter, j_cur)
         if mode == "sequential":
             np.add(g, pen, out=buf)
             gam_all = g.max(axis=0) - buf.min(axis=0)
@@ -790,9 +796,10 @@ def solve_consensus(
         j_cur += step(i, u, v, gam)
         it += 1
         obj[it] = j_cur
-    if not converged and it >= max_iter:
-        log.info("consensus solver: max_iter=%d reached (last gamma %.3g)", max_iter,
-                 gam_hist[it - 1] if it else float("nan"))
+    if not converged and it >= max_iter > 0:
+        log.warning("consensus solver did not converge: max_iter=%d reached (last gamma %.3g "
+                    "> tol %.3g); raise max_iter (segment --max-iter) or tol", max_iter,
+                    gam_hist[it - 1] if it else float("nan"), tol)
     return SolverResult(
         y=y,
         objective=obj[: it + 1].copy(),
@@ -1024,6 +1031,7 @@ def consensus_segmentation(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
+    phase("%s: ensemble of base clusterings (N=%d, K=%d)", source, n, k)
     ens = np.asarray(gen(x, k, ens_ss))
     if ens.ndim != 2 or ens.shape[1] != n:
         raise ValueError(f"{source}: the ensemble returned shape {ens.shape}, expected (T, {n})")
@@ -1048,6 +1056,7 @@ def consensus_segmentation(
     timings["coassociation"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    phase("%s: consensus solver on %d atoms", source, n_atoms)
     sol = solve_consensus(
         coassoc, w, k, seed=init_ss, tol=tol, max_iter=max_iter, mode=mode,
         batch_size=batch_size, refresh_every=refresh_every,

@@ -518,6 +518,58 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _progress_output(quiet: bool, verbose: int):
+    """Feedback on long work (the library's ``torch_awft.progress`` logger): phase lines
+    ("cache miss: computing 9 operators ...") unless ``-q``; on a terminal also tqdm bars per
+    operator / ensemble run / window-maxima operator; one line per step instead with ``-v``
+    off a terminal."""
+    import functools
+
+    from torch_awft._progress import log as progress_log
+    from torch_awft._progress import progress_bars
+
+    if quiet:
+        progress_log.setLevel(logging.WARNING)
+        return contextlib.nullcontext()
+    progress_log.setLevel(min(progress_log.getEffectiveLevel(), logging.INFO))
+    tty = sys.stderr.isatty()
+    progress_log.removeFilter(_no_steps)  # main() may run more than once in a process
+    if tty or not verbose:
+        progress_log.addFilter(_no_steps)
+    if not tty:
+        return contextlib.nullcontext()
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    stack = contextlib.ExitStack()
+    stack.enter_context(logging_redirect_tqdm())
+    stack.enter_context(progress_bars(functools.partial(tqdm, file=sys.stderr, leave=False,
+                                                        dynamic_ncols=True)))
+    return stack
+
+
+def _no_steps(record: logging.LogRecord) -> bool:
+    return not getattr(record, "step", False)
+
+
+def _quiet_dask(level: int) -> None:
+    """Keep ``distributed``'s INFO lines (scheduler, nanny and worker start/stop, ~35 per run)
+    out of the output: its loggers get their levels from Dask's config when ``distributed`` is
+    imported, in this process (the scheduler) and in every worker process, so set the config
+    through the environment the workers inherit, and the loggers that already exist."""
+    import os
+
+    name = logging.getLevelName(level).lower()
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = name
+    if "dask" in sys.modules:
+        import dask
+
+        dask.config.set({"logging.distributed": name})
+    for logger_name in list(logging.root.manager.loggerDict):
+        if logger_name == "distributed" or logger_name.startswith("distributed."):
+            logging.getLogger(logger_name).setLevel(level)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["train"]:  # hand every option to the trainer untouched
@@ -530,10 +582,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
     if args.verbose < 2:  # Dask's cluster chatter (worker start/stop) only with -vv
-        logging.getLogger("distributed").setLevel(max(level, logging.WARNING))
+        _quiet_dask(max(level, logging.WARNING))
     try:
         check_args(args)
-        return int(args.func(args) or 0)
+        with _progress_output(args.quiet, args.verbose):
+            return int(args.func(args) or 0)
     except TorchAWFTError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

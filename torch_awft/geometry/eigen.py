@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigsh, splu
 
 from torch_awft._pool import process_pool
+from torch_awft._progress import steps
 from torch_awft.errors import SolverError
 
 __all__ = ["DENSE_MAX_N", "METHODS", "eigenpairs", "eigenpairs_many"]
@@ -368,7 +369,10 @@ def eigenpairs_many(
     tasks = [(W, mass, k, dict(kwargs, method=method, source=s))
              for W, s in zip(stiffnesses, names, strict=True)]
     jobs = max(1, min(int(jobs), len(tasks)))
+    desc = f"{names[0].split(' [')[0]}: eigen-solves"
     if jobs == 1:
-        return [eigenpairs(W, m, kk, **kw) for W, m, kk, kw in tasks]
-    with process_pool(jobs) as pool:
-        return list(pool.map(_worker, tasks))
+        return [eigenpairs(W, m, kk, **kw)
+                for W, m, kk, kw in steps(tasks, desc=desc, unit="operator")]
+    with process_pool(jobs) as pool:  # results arrive in order: one step per operator
+        return list(steps(pool.map(_worker, tasks), total=len(tasks), desc=desc,
+                          unit="operator"))

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from torch_awft._progress import estimate_precompute, format_estimate, phase
 from torch_awft._validation import Interval, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache, cache_key
@@ -72,6 +73,25 @@ def key_params(
         "smoothing": smoothing,
         "sigma": sigma,
     }
+
+
+#: Meshes from this many vertices get their estimated time and memory as a WARNING (a
+#: 200k-vertex mesh otherwise runs for minutes in its first eigen-solve without a word).
+LARGE_MESH = 50_000
+
+
+def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k: int,
+                        why: str) -> None:
+    """Say that bases are being computed (``why``: "cache miss", "no cache") with a rough
+    time and memory estimate; a WARNING for meshes of :data:`LARGE_MESH` vertices or more,
+    else INFO on ``torch_awft.progress``."""
+    estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k))
+    args = (source, why, n_operators, k, n_vertices, estimate)
+    msg = "%s: %s: computing %d operators x K=%d (N=%d; %s)"
+    if n_vertices >= LARGE_MESH:
+        log.warning(msg, *args)
+    else:
+        phase(msg, *args)
 
 
 def stiffness_matrices(
@@ -187,6 +207,8 @@ def precompute(
         if hit is not None:
             log.debug("%s: served from %s", m.source, cache.path(key))
             return hit
+    announce_precompute(m.source, m.n_vertices, len(configs), k,
+                        "cache miss" if cache is not None else "no cache")
 
     t0 = time.perf_counter()
     mass = lumped_mass(m.vertices, m.faces_oriented)

@@ -363,11 +363,19 @@ def local_client(n_workers: int | None = None, **cluster_kwargs: Any):
     n = n_workers or _cpu_count()
     blas = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     kwargs: dict[str, Any] = dict(n_workers=n, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0", silence_logs=logging.ERROR,
+                                  dashboard_address=":0", silence_logs=_dask_log_level(),
                                   env=blas)
     kwargs.update(cluster_kwargs)
     cluster = LocalCluster(**kwargs)
     return Client(cluster), cluster
+
+
+def _dask_log_level() -> int | bool:
+    """``LocalCluster(silence_logs=...)``: ERROR, unless the caller turned ``distributed``'s
+    logger to INFO or finer (``torch-awft -vv``), then Dask's own lines are shown."""
+    verbose = logging.getLogger("distributed").getEffectiveLevel() <= logging.INFO
+    return False if verbose and logging.getLogger().getEffectiveLevel() <= logging.INFO \
+        else logging.ERROR
 
 
 def _cpu_count() -> int:

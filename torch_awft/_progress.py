@@ -1,0 +1,81 @@
+"""Progress of long work: logging in the library, progress bars at the edge (base layer).
+
+The library wraps each long loop (operators of a precompute, runs of an ensemble, maps of the
+saliency) in :func:`steps` and announces phases with :func:`phase`.  Both log to the
+``torch_awft.progress`` logger at INFO — silent unless the caller configures logging — and,
+inside :func:`progress_bars` (which the CLI enters on a terminal), :func:`steps` also draws a
+bar with the factory it was given (``tqdm``), so that the library never imports tqdm.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, TypeVar
+
+__all__ = ["estimate_precompute", "format_estimate", "log", "phase", "progress_bars", "steps"]
+
+log = logging.getLogger("torch_awft.progress")
+T = TypeVar("T")
+
+_bar_factory: Callable[..., Any] | None = None
+
+
+@contextlib.contextmanager
+def progress_bars(factory: Callable[..., Any] | None) -> Iterator[None]:
+    """Within this block :func:`steps` draws ``factory(iterable, total=, desc=, unit=)`` bars
+    (e.g. ``functools.partial(tqdm, file=sys.stderr, leave=False)``); None: none."""
+    global _bar_factory
+    previous, _bar_factory = _bar_factory, factory
+    try:
+        yield
+    finally:
+        _bar_factory = previous
+
+
+def steps(iterable: Iterable[T], total: int | None = None, desc: str = "",
+          unit: str = "it") -> Iterator[T]:
+    """Iterate over ``iterable``, reporting each step: an INFO line ``desc: i of total units,
+    seconds`` (marked ``record.step``) per step, and a bar inside :func:`progress_bars`."""
+    total = total if total is not None else (len(iterable) if hasattr(iterable, "__len__")
+                                             else None)
+    it: Iterable[T] = iterable
+    if _bar_factory is not None:
+        it = _bar_factory(iterable, total=total, desc=desc, unit=unit)
+    t0 = time.perf_counter()
+    for i, item in enumerate(it, 1):
+        yield item
+        if log.isEnabledFor(logging.INFO):
+            log.info("%s: %d of %s %ss, %.1f s", desc, i, total if total is not None else "?",
+                     unit, time.perf_counter() - t0, extra={"step": True})
+
+
+def phase(message: str, *args: Any) -> None:
+    """Announce the start of a phase of long work (INFO on ``torch_awft.progress``)."""
+    log.info(message, *args)
+
+
+def estimate_precompute(n_vertices: int, n_operators: int, k: int) -> tuple[float, float]:
+    """Rough ``(seconds, bytes)`` of a precompute on one core, for the warning before a large
+    mesh starts.
+
+    Memory: per operator the sparse W and its factorisation (~ 60 nonzeros per vertex for the
+    ILU/LU fill of a cotangent Laplacian, 12 bytes each) and the float64 eigenvectors (N × 3K
+    work space of the block solver), all operators' eigenvectors kept (N × K × O × 8 bytes).
+    Time: ~2e-6 s per vertex, eigenpair and operator for the default solver on one core of
+    this project's machine (FAUST, N = 6890, K = 200, 9 operators: 15.8 s of eigen-solves,
+    i.e. 1.3e-6, with a margin for the super-linear growth on large meshes).
+    """
+    per_op = n_vertices * (60 * 12 + 3 * k * 8)
+    total = per_op + n_vertices * k * n_operators * 8
+    seconds = 2e-6 * n_vertices * k * n_operators
+    return seconds, float(total)
+
+
+def format_estimate(seconds: float, nbytes: float) -> str:
+    """``"roughly 3 min, 2.3 GB"`` (seconds under 1 min, MB under 1 GB)."""
+    t = f"{seconds / 60:.0f} min" if seconds >= 90 else f"{max(seconds, 1):.0f} s"
+    m = f"{nbytes / 1e9:.1f} GB" if nbytes >= 1e9 else f"{max(nbytes / 1e6, 1):.0f} MB"
+    return f"roughly {t}, {m}"
