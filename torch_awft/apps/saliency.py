@@ -6,15 +6,15 @@ Layer 5: numpy/scipy for the detection, torch only inside :func:`saliency_maps` 
 
 Pipeline (defaults first; every "open choice" of protocols §2.1 is a keyword):
 
-1. Input function ``f = log(|H| + ε)``, ``H`` the mean curvature of
-   :func:`~torch_awft.geometry.curvature.principal_curvature` (smoothing 10), ``ε = 1e-3·mean|H|``
-   (``log_eps``). ``negative="abs"`` takes ``|H|`` (default, so concave points are as salient as
-   convex ones); ``negative="clip"`` uses ``max(H, 0)`` (concave and flat points get ``log ε``).
-   Caveat (our finding, not in the protocol): the TWP of a locally constant f is ∝ f², and
-   ``log(|H| + ε) < 0`` on real meshes (H is relative to the mean edge length), so the maps
-   peak where f is most negative, i.e. on the *flattest* regions. ``offset="eps"`` uses
-   ``log(1 + |H|/ε) = log(|H| + ε) − log ε ≥ 0`` instead, which makes the maps peak at the
-   most curved points (tips); the protocol's formula stays the default.
+1. Input function ``f = log(1 + |H|/ε)`` (``offset="eps"``, the default of protocols §2.1),
+   ``H`` the mean curvature of :func:`~torch_awft.geometry.curvature.principal_curvature`
+   (smoothing 10), ``ε = 1e-3·mean|H|`` (``log_eps``). ``negative="abs"`` takes ``|H|``
+   (default, so concave points are as salient as convex ones); ``negative="clip"`` uses
+   ``max(H, 0)``. Why not the literal ``log(|H| + ε)`` (``offset="none"``, kept as an
+   option): the TWP of a locally constant f is ∝ f², and ``log(|H| + ε) < 0`` on real meshes
+   (H is relative to the mean edge length), so those maps peak where f is most negative, i.e.
+   on the *flattest* regions; ``log(1 + |H|/ε) = log(|H| + ε) − log ε ≥ 0`` peaks at the most
+   curved points (tips), which the paper detects.
 2. One total-weighted-power map per ``(α, θ, τ)``: α = 300, θ = lπ/12 (l = 0..11),
    τ ∈ {0.0002, 0.0007, 0.001, 0.0015, 0.0055}, K = 200 → 60 maps, each of unit L2 norm.
    ``include_isotropic_map=True`` adds the isotropic operator (5 more maps; default off). The
@@ -67,9 +67,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._atomic import atomic_write
+from torch_awft._progress import phase, steps
+from torch_awft._validation import Boolean, Interval, ListOf, Options, register, validate
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.functions import LOG_OFFSETS, log_curvature
 from torch_awft.geometry.mesh import Mesh, load_mesh
 
 __all__ = [
@@ -112,14 +115,6 @@ Reading = Literal["support", "argmax"]
 _CHUNK_ELEMENTS = 2**22  # elements of the largest (rows × N) window block (32 MB in float64)
 
 
-def _as_mesh(mesh: MeshLike) -> Mesh:
-    if isinstance(mesh, Mesh):
-        return mesh
-    if isinstance(mesh, tuple) and len(mesh) == 2:
-        return load_mesh(mesh[0], mesh[1])
-    return load_mesh(mesh)
-
-
 def _edges(faces: NDArray) -> NDArray[np.int64]:
     f = np.asarray(faces, dtype=np.int64)
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -138,10 +133,10 @@ def saliency_function(
     smoothing: int = 10,
     log_eps: float = 1e-3,
     negative: Literal["abs", "clip"] = "abs",
-    offset: Literal["none", "eps"] = "none",
+    offset: Literal["eps", "none"] = "eps",
     curvature_mode: Literal["robust", "reference"] = "robust",
 ) -> NDArray[np.float64]:
-    """The input function ``f = log(|H| + ε)`` of protocols §2.1, ``(N,) float64``.
+    """The input function ``f = log(1 + |H|/ε)`` of protocols §2.1, ``(N,) float64``.
 
     Parameters
     ----------
@@ -152,31 +147,22 @@ def saliency_function(
         ``ε = log_eps · mean|H|`` (0 is allowed only if no H vanishes).
     negative : {"abs", "clip"}
         How ``H ≤ 0`` is handled: ``|H|`` (default) or ``max(H, 0)``.
-    offset : {"none", "eps"}
-        ``"none"`` (default, protocols §2.1 as written): ``log(|H| + ε)``, which is negative
-        wherever ``|H| + ε < 1`` — on every PSB mesh, since the curvature is relative to the
-        mean edge length. ``"eps"``: subtract ``log ε``, i.e. ``log(1 + |H|/ε) ≥ 0``. The TWP of
-        a locally constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f)
-        get the highest power, with ``"eps"`` the most curved ones (see the module docstring).
+    offset : {"eps", "none"}
+        ``"eps"`` (default, protocols §2.1's decision): ``log(1 + |H|/ε) ≥ 0``. ``"none"``: the
+        literal ``log(|H| + ε)``, which is negative wherever ``|H| + ε < 1`` — on every PSB
+        mesh, since the curvature is relative to the mean edge length. The TWP of a locally
+        constant f is ∝ f², so with ``"none"`` the flattest regions (most negative f) get the
+        highest power, with ``"eps"`` the most curved ones (see the module docstring).
     curvature_mode : {"robust", "reference"}
         Passed to :func:`~torch_awft.geometry.curvature.principal_curvature` (oriented faces).
     """
-    m = _as_mesh(mesh)
+    validate({"smoothing": smoothing, "log_eps": log_eps, "negative": negative,
+              "offset": offset, "curvature_mode": curvature_mode}, FUNCTION_CONSTRAINTS,
+             "saliency_function")
+    m = load_mesh(mesh)
     h = principal_curvature(m.vertices, m.faces_oriented, smoothing, curvature_mode).mean
-    if negative == "abs":
-        x = np.abs(h)
-    elif negative == "clip":
-        x = np.maximum(h, 0.0)
-    else:
-        raise ValueError(f"negative must be 'abs' or 'clip', got {negative!r}")
-    eps = log_eps * float(np.mean(np.abs(h)))
-    if eps <= 0 and np.any(x <= 0):
-        raise ValueError("log of a zero curvature: use log_eps > 0")
-    if offset == "none":
-        return np.log(x + eps)
-    if offset == "eps":
-        return np.log1p(x / eps)
-    raise ValueError(f"offset must be 'none' or 'eps', got {offset!r}")
+    x = np.abs(h) if negative == "abs" else np.maximum(h, 0.0)
+    return log_curvature(x, offset=offset, eps=log_eps * float(np.mean(np.abs(h))))
 
 
 class MapSpec(NamedTuple):
@@ -262,7 +248,7 @@ def saliency_maps(
 
     from torch_awft.nn.transform import total_weighted_power
 
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     if bases.n_vertices != m.n_vertices:
         raise ValueError(f"bases have {bases.n_vertices} vertices, mesh has {m.n_vertices}")
     if specs is None:
@@ -288,6 +274,8 @@ def saliency_maps(
     evecs = torch.as_tensor(np.ascontiguousarray(ev), dtype=dtype)
     evals = torch.as_tensor(bases.evals[ops, :kk], dtype=dtype)
     mass = torch.as_tensor(bases.mass, dtype=dtype)
+    phase("%s: %d saliency maps (%d operators x %d scales, K=%d)", m.source, len(specs),
+          len(ops), len(tau_list), kk)
     with torch.no_grad():
         p = total_weighted_power(
             evecs,
@@ -589,32 +577,56 @@ class SaliencyResult:
 
 
 def _nms_radius(setting: str, nms_radius: float | None) -> float:
-    if nms_radius is not None:
-        return float(nms_radius)
-    if setting not in SETTINGS:
-        raise ValueError(f"setting must be one of {sorted(SETTINGS)}, got {setting!r}")
-    return SETTINGS[setting]
+    validate({"setting": setting, "nms_radius": nms_radius}, DETECT_CONSTRAINTS, "saliency")
+    return SETTINGS[setting] if nms_radius is None else float(nms_radius)
 
 
-def _check_options(**kw: Any) -> None:
-    """Validate the pipeline options up front; the message names option, allowed set, value."""
-    allowed = {
-        "method": (METHODS, None),
-        "reading": (("support", "argmax"), None),
-        "level": (None, (0.0, 1.0, "(0, 1]")),
-        "m0": (None, (0.0, math.inf, "(0, inf)")),
-        "threshold": (None, (-1e-300, 1.0, "[0, 1)")),
-        "final_threshold": (None, (-1e-300, 1.0, "[0, 1)")),
-    }
-    for name, value in kw.items():
-        choices, interval = allowed[name]
-        if choices is not None and value not in choices:
-            raise ValueError(f"saliency option {name!r} must be one of {choices}, got {value!r}")
-        if interval is not None:
-            lo, hi, text = interval
-            ok = lo < float(value) <= hi if name == "level" else lo < float(value) < hi
-            if not ok:
-                raise ValueError(f"saliency option {name!r} must be in {text}, got {value!r}")
+_FRACTION = [Interval(float, 0, 1, closed="left")]
+
+#: Options of :class:`SaliencyPipeline` (and of :func:`detect_salient_points`).
+PIPELINE_CONSTRAINTS = {
+    "method": [Options(METHODS)],
+    "include_isotropic_map": [Boolean()],
+    "k": [Interval(int, 1, None), None],
+    "level": [Interval(float, 0, 1, closed="right")],
+    "reading": [Options(("support", "argmax"))],
+    "m0": [Interval(float, 0, None, closed="neither")],
+    "threshold": _FRACTION,
+    "include_global_max": [Boolean()],
+    "map_nms": [Boolean()],
+    "final_threshold": _FRACTION,
+    "geodesic": [Options(("dijkstra", "heat"))],
+    "taus": [ListOf(Interval(float, 0, None, closed="neither"), min_len=1)],
+    "alphas": [ListOf(Interval(float, 0, None))],
+    "thetas": [ListOf(Interval(float, None, None))],
+}
+
+#: Options of :func:`detect_salient_points` and :func:`detect_baseline` beyond the pipeline's.
+DETECT_CONSTRAINTS = {
+    "setting": [Options(tuple(SETTINGS))],
+    "nms_radius": [Interval(float, 0, None, closed="neither"), None],
+    "jobs": [Interval(int, 1, None)],
+    "frames": [Options(("aligned", "reference"))],
+    "eigen_method": [Options(("auto", "eigsh", "dense", "fast"))],
+}
+
+#: Options of :func:`detect_baseline`.
+BASELINE_CONSTRAINTS = {
+    **{k: PIPELINE_CONSTRAINTS[k] for k in ("k", "level", "reading", "final_threshold",
+                                            "geodesic")},
+    **{k: DETECT_CONSTRAINTS[k] for k in ("setting", "nms_radius", "eigen_method")},
+    "method": [Options(BASELINES)],
+    "tau": [Interval(float, 0, None, closed="neither")],
+}
+
+#: Options of :func:`saliency_function` (``function_kw``).
+FUNCTION_CONSTRAINTS = {
+    "smoothing": [Interval(int, 0, None)],
+    "log_eps": [Interval(float, 0, None)],
+    "negative": [Options(("abs", "clip"))],
+    "offset": [Options(LOG_OFFSETS)],
+    "curvature_mode": [Options(("robust", "reference"))],
+}
 
 
 class SaliencyPipeline:
@@ -669,15 +681,14 @@ class SaliencyPipeline:
         specs: Sequence[MapSpec] | None = None,
         function_kw: dict[str, Any] | None = None,
     ) -> None:
-        _check_options(
-            method=method,
-            level=level,
-            reading=reading,
-            m0=m0,
-            threshold=threshold,
-            final_threshold=final_threshold,
-        )
-        self.mesh = _as_mesh(mesh)
+        validate({"method": method, "alphas": alphas, "thetas": thetas, "taus": taus,
+                  "include_isotropic_map": include_isotropic_map, "k": k, "level": level,
+                  "reading": reading, "m0": m0, "threshold": threshold,
+                  "include_global_max": include_global_max, "map_nms": map_nms,
+                  "final_threshold": final_threshold, "geodesic": geodesic},
+                 PIPELINE_CONSTRAINTS, "SaliencyPipeline")
+        validate(function_kw or {}, FUNCTION_CONSTRAINTS, "saliency_function")
+        self.mesh = load_mesh(mesh)
         if bases.n_vertices != self.mesh.n_vertices:
             raise ValueError(
                 f"{self.mesh.source}: bases have {bases.n_vertices} vertices, "
@@ -764,7 +775,9 @@ class SaliencyPipeline:
         if self._maxima is None:
             t = time.perf_counter()
             out: list[Any] = [None] * len(self.specs)
-            for op in sorted({s.operator for s in self.specs}):  # one operator cache at a time
+            operators = sorted({s.operator for s in self.specs})
+            for op in steps(operators, desc=f"{self.mesh.source}: window local maxima",
+                            unit="operator"):  # one operator cache at a time
                 cache: dict[str, Any] = {}
                 for i, s in enumerate(self.specs):
                     if s.operator == op:
@@ -963,7 +976,11 @@ def detect_salient_points(
     -------
     SaliencyResult
     """
-    m = _as_mesh(mesh)
+    validate({"setting": setting, "nms_radius": nms_radius, "jobs": jobs, "frames": frames,
+              "eigen_method": eigen_method}, DETECT_CONSTRAINTS, "detect_salient_points")
+    validate({"method": method, "k": k, "alphas": alphas, "thetas": thetas, "taus": taus,
+              **options}, PIPELINE_CONSTRAINTS, "detect_salient_points")
+    m = load_mesh(mesh)
     t = time.perf_counter()
     if bases is None:
         bases = _bases_for(
@@ -1035,7 +1052,7 @@ def mesh_saliency_lee(
     signed mean curvature (``curvature`` or computed, oriented faces). Combine the columns with
     :func:`normalize_map` (done by :func:`classical_saliency`).
     """
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     v = m.vertices
     h = (
         principal_curvature(v, m.faces_oriented, smoothing, "robust").mean
@@ -1068,7 +1085,7 @@ def classical_saliency(
     scale maps combined with :func:`normalize_map`, whose local maxima use the isotropic window
     at ``tau`` (the same neighbourhood as the AWFT summed map).
     """
-    m = _as_mesh(mesh)
+    m = load_mesh(mesh)
     iso = bases.index(0.0, 0.0)
     if method == "mean_curvature":
         h = principal_curvature(m.vertices, m.faces_oriented, smoothing, "robust").mean
@@ -1119,7 +1136,11 @@ def detect_baseline(
     ``tau`` as neighbourhood, above ``final_threshold`` of its range, then NMS at the
     setting's radius. ``bases`` needs the isotropic operator (computed when omitted).
     """
-    m = _as_mesh(mesh)
+    validate({"method": method, "setting": setting, "nms_radius": nms_radius, "k": k,
+              "tau": tau, "level": level, "reading": reading, "final_threshold": final_threshold,
+              "geodesic": geodesic, "eigen_method": eigen_method}, BASELINE_CONSTRAINTS,
+             "detect_baseline")
+    m = load_mesh(mesh)
     r = _nms_radius(setting, nms_radius)
     t = time.perf_counter()
     if bases is None:
@@ -1281,15 +1302,24 @@ def render_saliency(
 def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments of ``torch-awft saliency`` (add to a subparser)."""
     p.add_argument("meshes", nargs="+", help="mesh files")
-    p.add_argument("--method", default="awft", choices=[*METHODS, *BASELINES])
-    p.add_argument("--setting", default="awft", choices=sorted(SETTINGS))
+    p.add_argument("--method", default="awft", choices=[*METHODS, *BASELINES],
+                   help="awft (default), wft (isotropic) or a classical baseline")
+    p.add_argument("--setting", default="awft", choices=sorted(SETTINGS),
+                   help="NMS radius: awft = 0.03, awft2 = 0.06 of the geodesic diameter")
     p.add_argument("--nms-radius", type=float, help="NMS radius / geodesic diameter (override)")
     p.add_argument("--k", type=int, default=200, help="eigenpairs per operator (default 200)")
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for the eigensolves")
-    p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"])
-    p.add_argument("--reading", default="support", choices=["support", "argmax"])
-    p.add_argument("--final-threshold", type=float, default=0.1)
+    p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"],
+                   help="geodesic distances for the NMS (default dijkstra)")
+    p.add_argument("--reading", default="support", choices=["support", "argmax"],
+                   help="local-maximum rule over the point's window (default support)")
+    p.add_argument("--final-threshold", type=float, default=0.1,
+                   help="keep local maxima above this fraction of the saliency range "
+                        "(default 0.1)")
+    p.add_argument("--offset", default="eps", choices=list(LOG_OFFSETS),
+                   help="input function: eps = log(1 + |H|/eps) (default, finds tips), "
+                        "none = the literal log(|H| + eps) of protocols 2.1")
     p.add_argument("--out", "--output", "-o", dest="output", default=".",
                    help="output folder (default: .)")
     p.add_argument("--render", action="store_true", help="also write <stem>_saliency.png")
@@ -1317,6 +1347,7 @@ def cli_command(args: argparse.Namespace) -> int:
                 geodesic=args.geodesic,
                 reading=args.reading,
                 final_threshold=args.final_threshold,
+                function_kw={"offset": args.offset},
             )
         else:
             res = detect_baseline(
@@ -1351,3 +1382,13 @@ def cli_command(args: argparse.Namespace) -> int:
             file=sys.stdout,
         )
     return 0
+
+
+register("SaliencyPipeline", PIPELINE_CONSTRAINTS,
+         lambda name, value: SaliencyPipeline(None, None, **{name: value}))
+register("detect_salient_points", {**DETECT_CONSTRAINTS, **PIPELINE_CONSTRAINTS},
+         lambda name, value: detect_salient_points(None, **{name: value}))
+register("detect_baseline", BASELINE_CONSTRAINTS,
+         lambda name, value: detect_baseline(None, **{name: value}))
+register("saliency_function", FUNCTION_CONSTRAINTS,
+         lambda name, value: saliency_function(None, **{name: value}))

@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from torch_awft._progress import estimate_precompute, format_estimate, phase
+from torch_awft._validation import Interval, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache, cache_key
-from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.config import PRECOMPUTE_CONSTRAINTS, PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.eigen import eigenpairs_many
 from torch_awft.geometry.frames import face_directions, face_frames
@@ -29,6 +31,13 @@ __all__ = ["key_params", "operator_configs", "precompute", "stiffness_matrices"]
 
 log = logging.getLogger(__name__)
 MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
+
+#: The keyword parameters of :func:`precompute` (θ in radians, ``jobs`` worker processes).
+CONSTRAINTS = {
+    **{k: c for k, c in PRECOMPUTE_CONSTRAINTS.items() if k not in ("thetas_deg", "cache_dtype")},
+    "thetas": PRECOMPUTE_CONSTRAINTS["thetas_deg"],
+    "jobs": [Interval(int, 1, None)],
+}
 
 
 def operator_configs(
@@ -66,12 +75,23 @@ def key_params(
     }
 
 
-def _as_mesh(mesh: MeshLike) -> Mesh:
-    if isinstance(mesh, Mesh):
-        return mesh
-    if isinstance(mesh, tuple) and len(mesh) == 2:
-        return load_mesh(mesh[0], mesh[1])
-    return load_mesh(mesh)
+#: Meshes from this many vertices get their estimated time and memory as a WARNING (a
+#: 200k-vertex mesh otherwise runs for minutes in its first eigen-solve without a word).
+LARGE_MESH = 50_000
+
+
+def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k: int,
+                        why: str) -> None:
+    """Say that bases are being computed (``why``: "cache miss", "no cache") with a rough
+    time and memory estimate; a WARNING for meshes of :data:`LARGE_MESH` vertices or more,
+    else INFO on ``torch_awft.progress``."""
+    estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k))
+    args = (source, why, n_operators, k, n_vertices, estimate)
+    msg = "%s: %s: computing %d operators x K=%d (N=%d; %s)"
+    if n_vertices >= LARGE_MESH:
+        log.warning(msg, *args)
+    else:
+        phase(msg, *args)
 
 
 def stiffness_matrices(
@@ -170,9 +190,13 @@ def precompute(
         smoothing, sigma, eigen_method = config.smoothing, config.sigma, config.eigen_method
         if cache is not None and not isinstance(cache, BasesCache):
             cache = BasesCache(cache, dtype=config.cache_dtype)
-    if frames not in ("aligned", "reference"):
-        raise ValueError(f"frames must be 'aligned' or 'reference', got {frames!r}")
-    m = _as_mesh(mesh)
+    # a one-shot iterator (generator) is read once here; anything else is checked as given
+    alphas, thetas = (list(x) if hasattr(x, "__next__") else x for x in (alphas, thetas))
+    validate({"alphas": alphas, "thetas": thetas, "k": k, "frames": frames,
+              "include_isotropic": include_isotropic, "smoothing": smoothing, "sigma": sigma,
+              "eigen_method": eigen_method, "jobs": jobs}, CONSTRAINTS, "precompute")
+    k, smoothing = int(k), int(smoothing)
+    m = load_mesh(mesh)
     configs = operator_configs(alphas, thetas, include_isotropic)
     if cache is not None and not isinstance(cache, BasesCache):
         cache = BasesCache(cache)
@@ -183,6 +207,8 @@ def precompute(
         if hit is not None:
             log.debug("%s: served from %s", m.source, cache.path(key))
             return hit
+    announce_precompute(m.source, m.n_vertices, len(configs), k,
+                        "cache miss" if cache is not None else "no cache")
 
     t0 = time.perf_counter()
     mass = lumped_mass(m.vertices, m.faces_oriented)
@@ -201,3 +227,9 @@ def precompute(
         bases = SpectralBases(mass, bases.area, bases.configs, bases.evals,
                               bases.evecs.astype(cache.dtype, copy=False), bases.meta)
     return bases
+
+
+# a tetrahedron: the generated validation test never gets past the parameter check
+_TET = (np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+        np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+register("precompute", CONSTRAINTS, lambda name, value: precompute(_TET, **{name: value}))
