@@ -17,16 +17,20 @@ Work is scheduled per (shape, operator)::
   shipped rather than rebuilt per operator, which would repeat the curvature pass O times);
 * ``summary`` is a tiny task on the same worker, so the client learns the status without
   fetching the matrices;
-* one ``eigen`` task per operator (one BLAS thread, :func:`~torch_awft.geometry.eigen.eigenpairs` with
-  the same seed as the serial path, so results are bit-identical to :func:`precompute` run on
-  one BLAS thread); its eigenvectors travel in the cache's storage dtype;
+* one ``eigen`` task per operator (one BLAS thread,
+  :func:`~torch_awft.geometry.eigen.eigenpairs` with the same seed as the serial path, so
+  results are bit-identical to :func:`precompute` run on one BLAS thread); its eigenvectors
+  travel in the cache's storage dtype;
 * ``assemble`` stacks the pairs and is the only writer: :meth:`BasesCache.save` writes to a
   temporary file and renames it, so a worker killed at any point never leaves a half entry.
 
 Task keys are derived from the content (name, cache key, settings) plus a random id of the
-run, so within a run a retried or recomputed task is the same task (and identical shapes share
-their eigen tasks), while a rerun right after an interrupted one never meets the keys the
-scheduler is still cancelling (a resubmitted cancelled key can come back cancelled).
+run, so within a run a retried or recomputed task is the same task, while a rerun right after
+an interrupted one never meets the keys the scheduler is still cancelling (a resubmitted
+cancelled key can come back cancelled).  Byte-identical shapes (same cache key) are computed
+once: the first one to be prepared submits the eigen and assemble tasks, the others wait for
+it and are recorded ``done`` with ``same_as`` naming it (submitting the same eigen keys again
+with another prepare task as dependency is what made Dask mix the two up).
 
 A worker that dies costs a re-run of its task (the scheduler's
 ``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``); an exception
@@ -223,7 +227,8 @@ class ShapeRecord:
     manifest or by a validated cache read) or ``"failed"`` (``error`` says why).  Timings in
     seconds: ``prepare`` (load, key, matrices), ``eigen`` (sum of the O solves, i.e. CPU time
     on one core), ``assemble`` (stack + write), ``wall`` (submission to completion as seen by
-    the client, queueing included).
+    the client, queueing included).  ``same_as`` names the shape of this run whose
+    computation served this one (byte-identical meshes share one cache key and one entry).
     """
 
     name: str
@@ -238,6 +243,7 @@ class ShapeRecord:
     file: dict[str, int] | None = None
     settings: str | None = None
     finished: float | None = None
+    same_as: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -567,8 +573,17 @@ def _record(name: str, stat: dict[str, int] | None, summary: dict[str, Any],
                        warnings=summary.get("warnings", []), seconds=seconds, file=stat)
 
 
+def _shared(record: ShapeRecord, leader: str) -> ShapeRecord:
+    """``record`` of a shape whose entry ``leader``'s computation of this run wrote."""
+    record.status, record.error, record.same_as = "done", None, leader
+    record.seconds.pop("eigen", None)
+    record.seconds.pop("assemble", None)
+    return record
+
+
 def _run_serial(todo, settings: _Settings, finish) -> None:
     """The task functions called in this process, shape after shape (no Dask)."""
+    computed: dict[str, str] = {}  # cache key -> the shape of this run that computed it
     for name, payload, stat in todo:
         t0 = time.perf_counter()
         prepared = _prepare(payload, settings)
@@ -578,7 +593,12 @@ def _run_serial(todo, settings: _Settings, finish) -> None:
             pairs = [_eigen(prepared, o, settings) for o in range(len(settings.configs))]
             del prepared
             result = _assemble(summary, settings, *pairs)
-        finish(_record(name, stat, summary, result, time.perf_counter() - t0))
+        record = _record(name, stat, summary, result, time.perf_counter() - t0)
+        if record.status == "cached" and record.key in computed:
+            record = _shared(record, computed[record.key])
+        elif record.status == "done":
+            computed[record.key] = name
+        finish(record)
 
 
 class _InFlight(NamedTuple):
@@ -614,10 +634,29 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                                       prep)
         done_keys.add(summ)
 
+    leaders: dict[str, str] = {}  # cache key -> shape whose computation is in flight
+    done_content: dict[str, str] = {}  # cache key -> shape of this run that computed it
+    outcome: dict[str, ShapeRecord] = {}  # cache key -> the leader's final record
+    followers: dict[str, list] = {}  # cache key -> identical shapes waiting for the leader
+
+    def _release(key: str) -> None:
+        """Finish the identical shapes waiting for ``key``'s leader, as it ended."""
+        lead = outcome[key]
+        for name, stat, t0, summary in followers.pop(key, []):
+            record = _record(name, stat, summary, {"status": lead.status, "error": lead.error},
+                             time.perf_counter() - t0)
+            finish(_shared(record, lead.name) if lead.status == "done" else record)
+
     def fail(name: str, stat, t0: float, exc: BaseException | None, summary=None) -> None:
         msg = f"{type(exc).__name__}: {exc}" if exc is not None else "task cancelled"
-        finish(_record(name, stat, summary or {"status": "failed"},
-                       {"status": "failed", "error": msg}, time.perf_counter() - t0))
+        record = _record(name, stat, summary or {"status": "failed"},
+                         {"status": "failed", "error": msg}, time.perf_counter() - t0)
+        finish(record)
+        key = (summary or {}).get("key")
+        if key is not None and leaders.get(key) == name:  # its followers fail with it
+            del leaders[key]
+            outcome[key] = record
+            _release(key)
 
     try:
         while queue and len(pending) < window:
@@ -632,11 +671,23 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                      summary)
             elif stage == "summary":
                 summary = fut.result()
-                if summary["status"] != "todo":
+                key = summary["key"]
+                if summary["status"] == "cached" and key in done_content:
+                    # an identical shape of this run wrote the entry after this one's check
+                    finish(_shared(_record(name, stat, summary, None,
+                                           time.perf_counter() - t0), done_content[key]))
+                elif summary["status"] != "todo":
                     finish(_record(name, stat, summary, None, time.perf_counter() - t0))
+                elif key in leaders or key in done_content:
+                    # byte-identical shapes: one computation (the first one's), every shape
+                    # served; resubmitting the eigen tasks would reuse their keys with another
+                    # prepare task as dependency (Dask: "different run_spec", KeyError)
+                    followers.setdefault(key, []).append((name, stat, t0, summary))
+                    if key in done_content:
+                        _release(key)
                 else:
-                    # operator tasks are shared by identical shapes: key on content, not name
-                    content = _token(summary["key"], tok)
+                    leaders[key] = name
+                    content = _token(key, tok)
                     pairs = [client.submit(_eigen, prep, o, settings,
                                            key=f"awft-eigen-{content}-{o}", retries=retries,
                                            priority=_PRIORITY["eigen"]) for o in range(n_ops)]
@@ -648,7 +699,13 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                     done_keys.add(asm)
                     del pairs, asm
             else:
-                finish(_record(name, stat, summary, fut.result(), time.perf_counter() - t0))
+                record = _record(name, stat, summary, fut.result(), time.perf_counter() - t0)
+                finish(record)
+                key = summary["key"]
+                del leaders[key]
+                done_content[key] = name
+                outcome[key] = record
+                _release(key)
             del fut, prep
             while queue and len(pending) < window:
                 launch()
