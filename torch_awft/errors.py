@@ -26,3 +26,9 @@ class CacheError(TorchAWFTError):
 
 class ConfigError(TorchAWFTError, ValueError):
     """A configuration file or parameter is invalid."""
+
+
+class OutputError(TorchAWFTError, OSError):
+    """An output or cache location cannot be written (read-only, a file in the way of a folder
+    or the reverse, a virtual file system such as /proc), or two outputs of one run would
+    share a file."""

@@ -168,3 +168,28 @@ def test_two_runs_sharing_one_manifest_keep_each_others_records(tmp_path):
     again = precompute_collection(paths, tmp_path / "cache", CONFIG, client="serial",
                                   manifest=manifest)
     assert sorted(again.cached) == sorted(paths)
+
+
+def test_cli_precompute_with_scheduler_none_honours_the_manifest(tmp_path, capsys):
+    from torch_awft.cli.main import main
+
+    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("precompute:\n  alphas: [100]\n  thetas_deg: [0]\n  k: 6\n")
+    manifest = tmp_path / "run.json"
+    argv = ["precompute", *paths, "--config", str(cfg), "--cache", str(tmp_path / "cache"),
+            "--scheduler", "none", "--manifest", str(manifest)]
+    assert main(argv) == 0
+    doc = json.loads(manifest.read_text())
+    assert doc["counts"] == {"done": 2, "cached": 0, "failed": 0}
+    assert set(doc["shapes"]) == {str(Path(p).absolute()) for p in paths}
+    capsys.readouterr()
+    _truncate(next((tmp_path / "cache").glob("*.npz")))
+    with pytest.warns(UserWarning, match="corrupt"):
+        assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.count(": cached") == 1 and out.count(": computed") == 1
+    assert main(["precompute", paths[0], "--config", str(cfg), "--manifest",
+                 str(tmp_path / "x.json")]) == 2
+    assert "--manifest needs --cache" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()

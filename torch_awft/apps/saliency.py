@@ -1298,56 +1298,71 @@ def add_cli_arguments(p: argparse.ArgumentParser) -> None:
 def cli_command(args: argparse.Namespace) -> int:
     """Body of ``torch-awft saliency``: per mesh, write ``<stem>_points.txt`` (0-based ids,
     strongest first) and ``<stem>_saliency.npy`` (N,), optionally a PNG; print one line each.
-    Library errors propagate (the CLI turns them into one line and a non-zero exit).
+    ``--out``/``--cache`` are checked and output names planned before anything is computed
+    (:mod:`torch_awft._outputs`); a mesh that fails (bad file, unwritable output) is one line
+    on stderr and the others go on (exit 1).
     """
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
-    for path in args.meshes:
-        t = time.perf_counter()
-        m = load_mesh(path)
-        if args.method in METHODS:
-            res = detect_salient_points(
-                m,
-                setting=args.setting,
-                method=args.method,
-                cache=args.cache,
-                k=args.k,
-                jobs=args.jobs,
-                nms_radius=args.nms_radius,
-                geodesic=args.geodesic,
-                reading=args.reading,
-                final_threshold=args.final_threshold,
-            )
-        else:
-            res = detect_baseline(
-                m,
-                method=args.method,
-                setting=args.setting,
-                nms_radius=args.nms_radius,
-                cache=args.cache,
-                k=args.k,
-                geodesic=args.geodesic,
-                reading=args.reading,
-                final_threshold=args.final_threshold,
-            )
-        stem = Path(path).stem
-        with atomic_write(out / f"{stem}_points.txt") as fh:
-            np.savetxt(fh, res.points, fmt="%d")
-        with atomic_write(out / f"{stem}_saliency.npy") as fh:
-            np.save(fh, res.saliency)
-        if args.render:
-            render_saliency(
-                m.vertices,
-                m.faces,
-                res.saliency,
-                res.points,
-                out / f"{stem}_saliency.png",
-                title=f"{stem} {args.method}",
-            )
-        stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
-        print(
-            f"{path}: {res.points.size} points ({args.method}, {args.setting}), "
-            f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s ({stages})",
-            file=sys.stdout,
+    from torch_awft._outputs import check_writable_folder, output_names
+    from torch_awft.errors import TorchAWFTError
+
+    out = check_writable_folder(args.output, "--out")  # before computing anything
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    stems = output_names(args.meshes, out)
+    failed = 0
+    for path, stem in stems.items():
+        try:
+            line = _saliency_one(args, path, stem)
+        except (TorchAWFTError, OSError) as exc:  # a bad mesh, an unwritable output: go on
+            failed += 1
+            print(f"error: {exc}" if isinstance(exc, TorchAWFTError) else
+                  f"error: {exc.filename or stem}: cannot write ({exc.strerror})",
+                  file=sys.stderr)
+            continue
+        print(line, file=sys.stdout)
+    if failed:
+        print(f"{failed} of {len(stems)} meshes failed", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _saliency_one(args: argparse.Namespace, path: str, stem: Path) -> str:
+    """One mesh of ``torch-awft saliency``: detect, write ``<stem>_*`` files, summary line."""
+    from torch_awft._outputs import output_file
+
+    t = time.perf_counter()
+    m = load_mesh(path)
+    if args.method in METHODS:
+        res = detect_salient_points(
+            m,
+            setting=args.setting,
+            method=args.method,
+            cache=args.cache,
+            k=args.k,
+            jobs=args.jobs,
+            nms_radius=args.nms_radius,
+            geodesic=args.geodesic,
+            reading=args.reading,
+            final_threshold=args.final_threshold,
         )
-    return 0
+    else:
+        res = detect_baseline(
+            m,
+            method=args.method,
+            setting=args.setting,
+            nms_radius=args.nms_radius,
+            cache=args.cache,
+            k=args.k,
+            geodesic=args.geodesic,
+            reading=args.reading,
+            final_threshold=args.final_threshold,
+        )
+    with output_file(f"{stem}_points.txt") as fh:
+        np.savetxt(fh, res.points, fmt="%d")
+    with output_file(f"{stem}_saliency.npy") as fh:
+        np.save(fh, res.saliency)
+    if args.render:
+        render_saliency(m.vertices, m.faces, res.saliency, res.points,
+                        f"{stem}_saliency.png", title=f"{stem.name} {args.method}")
+    stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
+    return (f"{path}: {res.points.size} points ({args.method}, {args.setting}), "
+            f"N={m.n_vertices}, {time.perf_counter() - t:.2f} s ({stages})")

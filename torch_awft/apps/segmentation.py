@@ -1259,10 +1259,14 @@ def run_segment(args: Any) -> int:
         print("error: give --segments K (or --eval SEG... for the PSB ByModel rule)",
               file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from torch_awft._outputs import check_writable_folder, output_file, output_names
+
+    out = check_writable_folder(args.out, "--out")  # before computing anything
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    stems = output_names(args.meshes, out)
     failed = 0
-    for path in args.meshes:
+    for path, stem in stems.items():
         try:
             mesh = load_mesh(path)
             humans = [read_seg(s, mesh.n_faces) for s in (args.eval or [])]
@@ -1279,25 +1283,31 @@ def run_segment(args: Any) -> int:
             failed += 1
             print(f"error: {path}: {exc}", file=sys.stderr)
             continue
-        stem = Path(path).stem
-        with atomic_write(out / f"{stem}.seg") as fh:
-            np.savetxt(fh, res.face_labels, fmt="%d")
-        with atomic_write(out / f"{stem}.npz") as fh:
-            np.savez_compressed(
-                fh, labels=res.labels, face_labels=res.face_labels,
-                confidence=res.confidence, soft=res.soft.astype(np.float32),
-                objective=res.objective, params=json.dumps(res.params, default=str),
-                timings=json.dumps(res.timings),
-            )
-        if args.png:
-            render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
-                                out / f"{stem}.png", title=f"{stem}: {args.preset}, K={k}")
+        try:
+            with output_file(f"{stem}.seg") as fh:
+                np.savetxt(fh, res.face_labels, fmt="%d")
+            with output_file(f"{stem}.npz") as fh:
+                np.savez_compressed(
+                    fh, labels=res.labels, face_labels=res.face_labels,
+                    confidence=res.confidence, soft=res.soft.astype(np.float32),
+                    objective=res.objective, params=json.dumps(res.params, default=str),
+                    timings=json.dumps(res.timings),
+                )
+            if args.png:
+                render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
+                                    f"{stem}.png", title=f"{stem.name}: {args.preset}, K={k}")
+        except (TorchAWFTError, OSError) as exc:  # this output is unwritable: others go on
+            failed += 1
+            print(f"error: {exc}" if isinstance(exc, TorchAWFTError) else
+                  f"error: {exc.filename or stem}: cannot write ({exc.strerror})",
+                  file=sys.stderr)
+            continue
         t = sum(res.timings.values())
         stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
         if not getattr(args, "quiet", False):
             print(f"{path}: {res.n_segments} segments (K={k}), {res.n_atoms} atoms, "
                   f"{res.n_iter} iterations{' (converged)' if res.converged else ''}, "
-                  f"{t:.1f} s ({stages}) -> {out / (stem + '.seg')}")
+                  f"{t:.1f} s ({stages}) -> {stem}.seg")
         if humans:
             ev = evaluate_segmentation(mesh.vertices, mesh.faces, res.face_labels, humans,
                                        pred_vertex_labels=res.labels)

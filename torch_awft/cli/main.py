@@ -63,7 +63,7 @@ def _scheduler(args: argparse.Namespace, n_shapes: int, have_cache: bool) -> str
 
 
 def _collection(args, items, cfg, cache, client, given: dict[str, str] | None = None,
-                label: str = "precompute"):
+                label: str = "precompute", jobs: int = 1):
     """precompute_collection with one output line per shape, as the in-process path prints."""
     from torch_awft.parallel.collection import precompute_collection
 
@@ -79,7 +79,7 @@ def _collection(args, items, cfg, cache, client, given: dict[str, str] | None = 
                   f"N={rec.n_vertices}, {rec.seconds.get('wall', 0.0):.2f} s")
 
     return precompute_collection(items, cache, cfg, client=client, manifest=args.manifest,
-                                 progress=shown and len(items) > 1, on_result=line)
+                                 progress=shown and len(items) > 1, on_result=line, jobs=jobs)
 
 
 def _config(args: argparse.Namespace):
@@ -137,21 +137,30 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
     _read_mesh_list(args)
     cfg = _config(args)
+    if args.cache:
+        from torch_awft._outputs import check_writable_folder
+
+        check_writable_folder(args.cache, "--cache")
     cache = BasesCache(args.cache, dtype=cfg.cache_dtype) if args.cache else None
     if cache is None:
+        if args.manifest:
+            from torch_awft.errors import ConfigError
+
+            raise ConfigError("--manifest needs --cache (it records the cache's entries)")
         log.warning("no --cache given: results are computed and discarded")
 
     mode = _scheduler(args, len(args.meshes), cache is not None)
-    if mode != "none":
+    if mode != "none" or cache is not None:  # a cache: the manifest, whatever the scheduler
         from torch_awft.errors import ConfigError
 
         if cache is None:
             raise ConfigError(f"--scheduler {mode} needs --cache (workers write the entries)")
         from torch_awft.parallel.collection import connect
 
-        with connect(mode, args.workers) as client:
+        with connect("serial" if mode == "none" else mode, args.workers) as client:
             given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-            report = _collection(args, args.meshes, cfg, cache, client, given)
+            report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
+                                 jobs=args.jobs)
         if not args.quiet:
             print(f"{report.summary()}; manifest {report.manifest}")
         if report.failed:
@@ -169,8 +178,9 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
 
 def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int = 1,
-                 single_thread: bool = False) -> str:
-    """Descriptor of one mesh written as ``OUT/<stem>.npy`` ``(N, C)`` and ``.json`` (atomic).
+                 single_thread: bool = False, stem: str | None = None) -> str:
+    """Descriptor of one mesh written as ``<stem>.npy`` ``(N, C)`` and ``.json`` (atomic);
+    ``stem`` from :func:`torch_awft._outputs.output_names` (default ``OUT/<mesh stem>``).
 
     A Dask task when ``describe`` runs with a scheduler (then on one torch thread).
     """
@@ -178,7 +188,7 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
 
     import numpy as np
 
-    from torch_awft._atomic import atomic_write
+    from torch_awft._outputs import output_file
     from torch_awft.geometry.mesh import load_mesh
     from torch_awft.nn.descriptors import PRESETS, compute_descriptor, preset_config
 
@@ -188,33 +198,39 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
         torch.set_num_threads(1)
     desc, names = compute_descriptor(load_mesh(path), preset, frames=frames, cache=cache,
                                      jobs=jobs)
-    stem = Path(out) / Path(path).stem
-    with atomic_write(f"{stem}.npy") as fh:
+    stem = Path(stem) if stem else Path(out) / Path(path).stem
+    with output_file(f"{stem}.npy") as fh:
         np.save(fh, desc)
     meta = {
         "mesh": str(path), "preset": preset, "frames": frames, "shape": list(desc.shape),
         "channels": names, "precompute": preset_config(PRESETS[preset], frames).to_dict(),
     }
-    with atomic_write(f"{stem}.json", "w") as fh:
+    with output_file(f"{stem}.json", "w") as fh:
         fh.write(json.dumps(meta, indent=1))
     return f"{desc.shape[0]} x {desc.shape[1]} -> {stem}.npy"
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
+    from torch_awft._outputs import check_writable_folder, output_names
+
     _read_mesh_list(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_writable_folder(args.out, "--out")  # before computing: nothing lost later
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    stems = output_names(args.meshes, out)
+    args.meshes = list(stems)
     mode = _scheduler(args, len(args.meshes), args.cache is not None)
     if mode != "none":
-        return _describe_distributed(args, mode)
+        return _describe_distributed(args, mode, stems)
 
     def work(path: str) -> str:
-        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs)
+        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
+                            stem=str(stems[path]))
 
     return _each_mesh(args, "describe", work)
 
 
-def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
+def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> int:
     """Precompute the bases over Dask (manifest, retries), then one describe task per mesh."""
     import tempfile
     import uuid
@@ -245,6 +261,7 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
         root = str(cache.root.absolute())
         run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
         futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1, True,
+                                 str(stems[given.get(m, m)]),
                                  key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
                    given.get(m, m) for i, m in enumerate(ok)}
         from distributed import as_completed

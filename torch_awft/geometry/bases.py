@@ -68,7 +68,8 @@ class SpectralBases:
     evecs : ndarray of shape (O, N, K), float32 or float64
         A-orthonormal eigenvectors: ``evecs[o].T @ (mass[:, None] * evecs[o]) ≈ I``.
     meta : dict
-        Free-form provenance (source file, frames mode, cache key, timings).
+        Free-form provenance (source file, frames mode, cache key, timings); ``"mesh_key"``
+        is the content key of the mesh (:func:`~torch_awft.geometry.cache.mesh_key`).
     """
 
     mass: NDArray[np.float64]
@@ -87,6 +88,11 @@ class SpectralBases:
             )
         if len(self.configs) != o:
             raise ValueError(f"{len(self.configs)} configs for {o} operators")
+
+    @property
+    def mesh_key(self) -> str | None:
+        """SHA-256 of the mesh these bases belong to (None when built without a mesh)."""
+        return self.meta.get("mesh_key")
 
     @property
     def n_vertices(self) -> int:

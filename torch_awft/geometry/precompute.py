@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
-from torch_awft.geometry.cache import BasesCache, cache_key
+from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.eigen import eigenpairs_many
@@ -178,10 +178,12 @@ def precompute(
         cache = BasesCache(cache)
     params = key_params(configs, frames, smoothing, sigma)
     key = cache_key(m.vertices, m.faces, params)
+    identity = mesh_key(m.vertices, m.faces)
     if cache is not None:
         hit = cache.load(key, k, m.n_vertices)
         if hit is not None:
             log.debug("%s: served from %s", m.source, cache.path(key))
+            hit.meta["mesh_key"] = identity  # entries written before the key existed
             return hit
 
     t0 = time.perf_counter()
@@ -194,7 +196,7 @@ def precompute(
     )
     t2 = time.perf_counter()
     bases = assemble_bases(mass, configs, pairs, m.source, key, params, k, eigen_method,
-                           t1 - t0, t2 - t1)
+                           t1 - t0, t2 - t1, mesh_key=identity)
     log.info("%s: %d operators, K=%d in %.2f s", m.source, len(configs), k, t2 - t0)
     if cache is not None:
         cache.save(key, bases, bases.meta)

@@ -47,8 +47,10 @@ import torch
 from torch_awft.errors import ConfigError
 from torch_awft.geometry import functions as fn
 from torch_awft.geometry.bases import SpectralBases, canonical_config
+from torch_awft.geometry.cache import mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
+from torch_awft.geometry.laplacian import lumped_mass
 from torch_awft.geometry.mesh import Mesh
 from torch_awft.geometry.precompute import precompute
 from torch_awft.nn.layer import AWFTLayer
@@ -228,6 +230,8 @@ def compute_descriptor(
     p = _preset(preset)
     if bases is None:
         bases = precompute(mesh, config=preset_config(p, frames), cache=cache, jobs=jobs)
+    else:
+        _check_bases_belong(mesh, bases)
     if bases.k < p.k:
         raise ConfigError(f"preset {p.name} needs {p.k} eigenpairs, bases hold {bases.k}")
     bases = bases.truncate(p.k)
@@ -246,6 +250,20 @@ def compute_descriptor(
         if p.normalize:
             out = normalize_channels(out, dim=0)
     return out.to(torch.float64).cpu().numpy(), _names(p, n_freq)
+
+
+def _check_bases_belong(mesh: Mesh, bases: SpectralBases) -> None:
+    """ConfigError unless ``bases`` were computed on ``mesh``: same content key when the bases
+    carry one, else same vertex count and lumped mass (bases built by hand)."""
+    theirs = bases.meta.get("source") or "<bases>"
+    if bases.mesh_key is not None:
+        ok = bases.mesh_key == mesh_key(mesh.vertices, mesh.faces)
+    else:
+        ok = bases.n_vertices == mesh.n_vertices and np.allclose(
+            bases.mass, lumped_mass(mesh.vertices, mesh.faces_oriented), rtol=1e-6, atol=0)
+    if not ok:
+        raise ConfigError(f"bases of {theirs} (N={bases.n_vertices}) do not belong to mesh "
+                          f"{mesh.source} (N={mesh.n_vertices}): different mesh content")
 
 
 def preset_layer(preset: str | DescriptorPreset) -> AWFTLayer:

@@ -40,10 +40,13 @@ is recorded with its message.
 
 The *manifest* is a JSON file (default ``<cache>/manifest-<settings hash>.json``) listing each
 shape with its cache key, status (``done`` | ``cached`` | ``failed``), timings and error,
-rewritten atomically as shapes complete (at most every ``manifest_interval`` seconds).  A
-rerun skips shapes whose manifest entry is ``done``/``cached`` for the same settings and
-unchanged file (size, mtime) *and* whose cache entry exists; everything else, failed shapes
-included, is scheduled again.
+rewritten as shapes complete (at most every ``manifest_interval`` seconds) by an atomic
+read-modify-write under a lock (``<manifest>.lock``), so runs sharing one manifest merge their
+records instead of erasing each other's (the newest record of a shape wins).  A rerun skips
+shapes whose manifest entry is ``done``/``cached`` for the same settings and unchanged file
+(size, mtime *and* SHA-256 of the bytes, so an edit that keeps size and mtime is seen) *and*
+whose cache entry validates (:meth:`BasesCache.load`: structure and content; a truncated or
+damaged entry is recomputed); everything else, failed shapes included, is scheduled again.
 """
 
 from __future__ import annotations
@@ -61,10 +64,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from torch_awft._atomic import atomic_write
+from torch_awft._atomic import atomic_write, file_lock
 from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig
-from torch_awft.geometry.cache import BasesCache, cache_key
+from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.mesh import Mesh
 
@@ -150,6 +153,7 @@ def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
             out["source"] = mesh.source
             out["n_vertices"] = mesh.n_vertices
             out["key"] = key = cache_key(mesh.vertices, mesh.faces, settings.key_params())
+            out["mesh_key"] = mesh_key(mesh.vertices, mesh.faces)
             hit = settings.cache().load(key, settings.k, mesh.n_vertices)
             if hit is not None:
                 out["status"] = "cached"
@@ -210,7 +214,7 @@ def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, An
                            [(p["evals"], p["evecs"]) for p in pairs], summary.get("source"),
                            summary["key"], settings.key_params(), settings.k,
                            settings.eigen_method, summary["seconds_prepare"], seconds_eigen,
-                           scheduler="collection")
+                           scheduler="collection", mesh_key=summary.get("mesh_key"))
     path = settings.cache().save(summary["key"], bases, bases.meta)
     result.update(status="done", cache_path=str(path), seconds_assemble=time.perf_counter() - t0)
     return result
@@ -240,7 +244,7 @@ class ShapeRecord:
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
-    file: dict[str, int] | None = None
+    file: dict[str, Any] | None = None
     settings: str | None = None
     finished: float | None = None
     same_as: str | None = None
@@ -295,26 +299,35 @@ class CollectionReport:
 
 
 class _Manifest:
-    """The JSON manifest: read once, updated in memory, rewritten atomically (throttled)."""
+    """The JSON manifest: read at the start, this run's records merged into the file on disk
+    under a lock and rewritten atomically (throttled)."""
 
     def __init__(self, path: Path | None, settings: _Settings, interval: float) -> None:
         self.path, self.interval = path, interval
-        self.entries: dict[str, dict[str, Any]] = {}
         self.settings = settings
+        self.entries = self._read(warn=True)
+        self.mine: dict[str, dict[str, Any]] = {}  # records of this run
         self._last_write = 0.0
         self._dirty = False
-        if path is not None and path.exists():
-            try:
-                data = json.loads(path.read_text())
-                if data.get("format") != MANIFEST_FORMAT:
-                    raise ValueError(f"manifest format {data.get('format')!r}")
-                self.entries = dict(data.get("shapes", {}))
-            except (OSError, ValueError, AttributeError) as exc:
-                warnings.warn(f"{path}: ignoring unreadable manifest ({exc})", stacklevel=3)
 
-    def reusable(self, name: str, file: dict[str, int] | None, key: str | None,
+    def _read(self, warn: bool = False) -> dict[str, dict[str, Any]]:
+        if self.path is None or not self.path.exists():
+            return {}
+        try:
+            data = json.loads(self.path.read_text())
+            if data.get("format") != MANIFEST_FORMAT:
+                raise ValueError(f"manifest format {data.get('format')!r}")
+            return dict(data.get("shapes", {}))
+        except (OSError, ValueError, AttributeError) as exc:
+            if warn:
+                warnings.warn(f"{self.path}: ignoring unreadable manifest ({exc})",
+                              stacklevel=4)
+            return {}
+
+    def reusable(self, name: str, file: dict[str, Any] | None, key: str | None,
                  cache: BasesCache) -> dict[str, Any] | None:
-        """The entry of ``name`` if it can be trusted without touching the mesh."""
+        """The entry of ``name`` if it can be trusted without touching the mesh: same
+        settings, same file bytes, and a cache entry that validates."""
         e = self.entries.get(name)
         if not e or e.get("status") not in ("done", "cached"):
             return None
@@ -324,12 +337,13 @@ class _Manifest:
             return None
         if key is not None and e.get("key") != key:
             return None
-        if not e.get("key") or e["key"] not in cache:
+        if not e.get("key") or cache.load(e["key"], self.settings.k,
+                                          e.get("n_vertices")) is None:
             return None
         return e
 
     def update(self, record: ShapeRecord) -> None:
-        self.entries[record.name] = record.to_json()
+        self.mine[record.name] = record.to_json()
         self._dirty = True
         self.flush(force=False)
 
@@ -339,12 +353,18 @@ class _Manifest:
         now = time.monotonic()
         if not force and now - self._last_write < self.interval:
             return
-        counts = {s: sum(e.get("status") == s for e in self.entries.values()) for s in STATUSES}
-        doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
-               "settings": self.settings.token(), "updated": time.time(), "counts": counts,
-               "shapes": self.entries}
-        with atomic_write(self.path, "w") as fh:
-            json.dump(doc, fh, indent=1, sort_keys=True)
+        with file_lock(self.path.with_name(self.path.name + ".lock")):
+            merged = self._read()  # another run's records written since we started
+            for name, e in self.mine.items():
+                theirs = merged.get(name)
+                if theirs is None or (theirs.get("finished") or 0) <= (e.get("finished") or 0):
+                    merged[name] = e
+            counts = {s: sum(e.get("status") == s for e in merged.values()) for s in STATUSES}
+            doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
+                   "settings": self.settings.token(), "updated": time.time(),
+                   "counts": counts, "shapes": merged}
+            with atomic_write(self.path, "w") as fh:
+                json.dump(doc, fh, indent=1, sort_keys=True)
         # a huge manifest (1e5 shapes ≈ 30 MB) must not eat the driver's time: ≤ 10% of it
         spent = time.monotonic() - now
         self.interval = max(self.interval, 10 * spent)
@@ -430,14 +450,20 @@ def _names(items: Sequence[str | os.PathLike | Mesh]) -> list[tuple[str, str | M
     return out
 
 
-def _file_stat(item: str | Mesh) -> dict[str, int] | None:
+def _file_stat(item: str | Mesh) -> dict[str, Any] | None:
+    """Size, mtime and SHA-256 of a mesh file (None for a Mesh or an unreadable path).
+
+    The hash catches an edit in place that keeps size and mtime (about 1 ms per MB).
+    """
     if isinstance(item, Mesh):
         return None
     try:
-        st = os.stat(item)
+        with open(item, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            digest = hashlib.file_digest(fh, "sha256").hexdigest()
     except OSError:
         return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": digest}
 
 
 def precompute_collection(
@@ -453,6 +479,7 @@ def precompute_collection(
     on_result: Callable[[ShapeRecord], None] | None = None,
     max_in_flight: int | None = None,
     manifest_interval: float = 5.0,
+    jobs: int = 1,
 ) -> CollectionReport:
     """Spectral bases of every shape of a collection, in a cache, over Dask or in-process.
 
@@ -475,6 +502,8 @@ def precompute_collection(
     max_in_flight : shapes scheduled at once (default 2 × worker threads + 1); bounds the
         memory held by prepared matrices and eigenvectors in flight
     manifest_interval : minimum seconds between manifest rewrites (always written at the end)
+    jobs : with ``client="serial"``, worker processes for the operators of one shape
+        (:func:`~torch_awft.geometry.eigen.eigenpairs_many`; 1 = the Dask tasks' code path)
 
     Returns
     -------
@@ -525,7 +554,7 @@ def precompute_collection(
         if on_result is not None:
             on_result(record)
 
-    todo: list[tuple[str, str | Mesh, dict[str, int] | None]] = []
+    todo: list[tuple[str, str | Mesh, dict[str, Any] | None]] = []
     for name, payload in named:
         stat = _file_stat(payload)
         key = (cache_key(payload.vertices, payload.faces, settings.key_params())
@@ -544,7 +573,7 @@ def precompute_collection(
         n_threads = 1 if dask_client is None else max(1, sum(dask_client.nthreads().values()))
         try:
             if todo and dask_client is None:
-                _run_serial(todo, settings, finish)
+                _run_serial(todo, settings, finish, jobs)
             elif todo:
                 _run_dask(dask_client, todo, settings, finish, retries,
                           max_in_flight or 2 * n_threads + 1)
@@ -559,7 +588,7 @@ def precompute_collection(
     return report
 
 
-def _record(name: str, stat: dict[str, int] | None, summary: dict[str, Any],
+def _record(name: str, stat: dict[str, Any] | None, summary: dict[str, Any],
             result: dict[str, Any] | None, wall: float) -> ShapeRecord:
     status = summary["status"] if result is None else result["status"]
     error = summary.get("error") if result is None else result.get("error")
@@ -581,7 +610,24 @@ def _shared(record: ShapeRecord, leader: str) -> ShapeRecord:
     return record
 
 
-def _run_serial(todo, settings: _Settings, finish) -> None:
+def _eigen_jobs(prepared: dict[str, Any], settings: _Settings, jobs: int) -> list[dict]:
+    """The O eigen results of one shape over ``jobs`` processes (results as :func:`_eigen`)."""
+    from torch_awft.geometry.eigen import eigenpairs_many
+
+    t0 = time.perf_counter()
+    source = prepared.get("source", "<mesh>")
+    try:
+        pairs = eigenpairs_many(prepared["stiffness"], prepared["mass"], settings.k,
+                                method=settings.eigen_method, jobs=jobs, sigma=settings.sigma,
+                                sources=[f"{source} [{c.label}]" for c in settings.configs])
+    except TorchAWFTError as exc:
+        return [{"error": str(exc), "seconds": time.perf_counter() - t0}]
+    share = (time.perf_counter() - t0) / len(pairs)
+    return [{"evals": ev, "evecs": vec.astype(settings.cache_dtype, copy=False),
+             "seconds": share} for ev, vec in pairs]
+
+
+def _run_serial(todo, settings: _Settings, finish, jobs: int = 1) -> None:
     """The task functions called in this process, shape after shape (no Dask)."""
     computed: dict[str, str] = {}  # cache key -> the shape of this run that computed it
     for name, payload, stat in todo:
@@ -590,7 +636,8 @@ def _run_serial(todo, settings: _Settings, finish) -> None:
         summary = _summary(prepared)
         result = None
         if summary["status"] == "todo":
-            pairs = [_eigen(prepared, o, settings) for o in range(len(settings.configs))]
+            pairs = (_eigen_jobs(prepared, settings, jobs) if jobs > 1 else
+                     [_eigen(prepared, o, settings) for o in range(len(settings.configs))])
             del prepared
             result = _assemble(summary, settings, *pairs)
         record = _record(name, stat, summary, result, time.perf_counter() - t0)
@@ -606,7 +653,7 @@ class _InFlight(NamedTuple):
 
     stage: str  # "summary" or "assemble"
     name: str
-    stat: dict[str, int] | None
+    stat: dict[str, Any] | None
     t0: float
     summary: dict[str, Any] | None
     future: Any
