@@ -39,10 +39,11 @@ from typing import Any
 
 import numpy as np
 
+from torch_awft.errors import ConfigError
 from torch_awft.nn.descriptors import compute_descriptor
 
-__all__ = ["BASE_METHODS", "PIPELINES", "describe_samples", "evaluation_pairs", "method_preset",
-           "parse_pipelines"]
+__all__ = ["BASE_METHODS", "PIPELINES", "check_evaluation", "describe_samples",
+           "evaluation_pairs", "method_preset", "parse_pipelines"]
 
 log = logging.getLogger(__name__)
 
@@ -66,14 +67,14 @@ def parse_pipelines(pipeline: str | Sequence[str]) -> list[str]:
             continue
         base = p.split(":", 1)[0]
         if base not in PIPELINES:
-            raise ValueError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-1])} "
+            raise ConfigError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-1])} "
                              "or learned-fmap:CHECKPOINT")
         if base == "learned-fmap" and ":" not in p:
-            raise ValueError("pipeline learned-fmap needs a checkpoint: learned-fmap:PATH")
+            raise ConfigError("pipeline learned-fmap needs a checkpoint: learned-fmap:PATH")
         if p not in out:
             out.append(p)
     if not out:
-        raise ValueError("no pipeline given")
+        raise ConfigError("no pipeline given")
     return out
 
 
@@ -81,7 +82,7 @@ def method_preset(method: str) -> str:
     """The descriptor preset behind a method name (``awft+head:...`` uses ``awft``'s)."""
     base = method.split("+", 1)[0]
     if base not in BASE_METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {sorted(BASE_METHODS)} "
+        raise ConfigError(f"unknown method {method!r}; choose from {sorted(BASE_METHODS)} "
                          "or 'awft+head:CHECKPOINT'")
     return BASE_METHODS[base]
 
@@ -128,14 +129,27 @@ def _bases_for(sample: Any, frames: str, cache: Any):
     return precompute(sample.mesh, config=preset_config("paper-awft", frames), cache=cache)
 
 
-def _load_head(path: str):
-    import torch
+def check_evaluation(methods: Sequence[str], pipeline: str | Sequence[str] = "nn") -> None:
+    """ConfigError (one line) for an unknown method or pipeline or an unreadable checkpoint,
+    before anything is computed (the CLI calls it first; :func:`run_evaluation` too)."""
+    for m in methods:
+        method_preset(m)
+        if "+head:" in m:
+            _load_head(m.split(":", 1)[1])
+    for p in parse_pipelines(pipeline):
+        if p.startswith("learned-fmap"):
+            _load_fmap_model(p.split(":", 1)[1])
 
+
+def _load_head(path: str):
+    from torch_awft.nn._checkpoint import load_weights
     from torch_awft.nn.heads import DescriptorHead
 
-    state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    state = load_weights(path, "head checkpoint")
+    if not isinstance(state, dict) or "head_config" not in state:
+        raise ConfigError(f"{path}: not a descriptor-head checkpoint (no head_config)")
     if state.get("model", "head") != "head":
-        raise ValueError(f"{path}: a {state['model']!r} checkpoint; 'awft+head:' needs a head "
+        raise ConfigError(f"{path}: a {state['model']!r} checkpoint; 'awft+head:' needs a head "
                          "trained on untrained AWFT descriptors (model: head)")
     head = DescriptorHead(**state["head_config"])
     head.load_state_dict(state["head_state"])
@@ -216,7 +230,7 @@ def make_dataset(name: str, *, root: Any = None, split: str = "test", cache: Any
         return data.SyntheticHumans(seed=seed, cache=cache)
     if Path(name).is_dir():
         return data.MeshFolder(name, cache=cache)
-    raise ValueError(f"unknown dataset {name!r}: faust, faust_r, synthetic or a folder")
+    raise ConfigError(f"unknown dataset {name!r}: faust, faust_r, synthetic or a folder")
 
 
 def run_evaluation(
@@ -251,6 +265,7 @@ def run_evaluation(
     """
     from torch_awft.eval.report import EvaluationResults, evaluate_maps, evaluate_methods
 
+    check_evaluation(methods, pipeline)
     pipes = parse_pipelines(pipeline)
     learned = {p: _load_fmap_model(p.split(":", 1)[1]) for p in pipes
                if p.startswith("learned-fmap")}
@@ -338,13 +353,13 @@ def _load_fmap_model(path: str):
     try:
         from torch_awft.nn.fmap_net import load_fmap_checkpoint
     except ImportError as exc:
-        raise ValueError("pipeline learned-fmap needs torch_awft.nn.fmap_net (the learned "
+        raise ConfigError("pipeline learned-fmap needs torch_awft.nn.fmap_net (the learned "
                          f"functional-map network), which is not available: {exc}") from exc
     if not Path(path).is_file():
-        raise ValueError(f"learned-fmap: checkpoint {path} not found")
+        raise ConfigError(f"learned-fmap: checkpoint {path} not found")
     model = load_fmap_checkpoint(path)
     if getattr(model, "method", None) not in BASE_METHODS:
-        raise ValueError(f"{path}: the checkpoint's descriptor method "
+        raise ConfigError(f"{path}: the checkpoint's descriptor method "
                          f"{getattr(model, 'method', None)!r} is not one of {sorted(BASE_METHODS)}")
     return model
 
@@ -369,7 +384,7 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
         if key not in shapes:
             b = bases[name]
             if b.k < kmax:
-                raise ValueError(f"{name}: {b.k} eigenpairs, the fmap pipeline needs {kmax}")
+                raise ConfigError(f"{name}: {b.k} eigenpairs, the fmap pipeline needs {kmax}")
             m = meshes[name]
             shapes[key] = fmaps.spectral_shape(
                 descriptors[desc_name][name], b.evecs[0][:, :kmax], b.evals[0][:kmax], b.mass,

@@ -290,13 +290,18 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from torch_awft.apps.correspondence import make_dataset, run_evaluation
+    from torch_awft._outputs import check_writable_folder
+    from torch_awft.apps.correspondence import check_evaluation, make_dataset, run_evaluation
 
+    check_writable_folder(args.out, "--out")  # every check before anything is computed
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    check_evaluation(methods, args.pipeline)
     ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
     pairs = ds.pairs(args.protocol)
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     frames = [f.strip() for f in args.frames.split(",")]
     t = time.perf_counter()
     used = sorted({i for p in pairs for i in p})

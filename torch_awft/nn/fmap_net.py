@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from torch import Tensor, nn
 
 from torch_awft.errors import TorchAWFTError
+from torch_awft.nn._checkpoint import load_weights
 from torch_awft.nn.heads import DescriptorHead
 
 __all__ = [
@@ -433,10 +434,7 @@ def load_fmap_checkpoint(path: str | os.PathLike) -> FmapNet:
         Unreadable file, or not a functional-map checkpoint (the message names the file).
     """
     path = Path(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, EOFError) as exc:
-        raise TorchAWFTError(f"{path}: cannot read functional-map checkpoint ({exc})") from None
+    state = load_weights(path, "functional-map checkpoint")
     if not isinstance(state, Mapping) or state.get("kind") != "fmap_net":
         raise TorchAWFTError(f"{path}: not a functional-map checkpoint (written by "
                              "training/train_fmap.py)")

@@ -422,7 +422,13 @@ def connect(client: Any = "local", n_workers: int | None = None) -> Iterator[Any
     if isinstance(client, str):
         from distributed import Client
 
-        with Client(client) as c:
+        try:  # within distributed.comm.timeouts.connect (default 30 s)
+            c = Client(client)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"scheduler {client}: unreachable "
+                              f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                              ) from None
+        with c:
             yield c
         return
     yield client

@@ -787,8 +787,11 @@ def _atomic_npy(path: Path, array: np.ndarray) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """A training checkpoint (``weights_only=True``: plain tensors and containers only)."""
-    return torch.load(Path(path), map_location="cpu", weights_only=True)
+    """A training checkpoint (``weights_only=True``: plain tensors and containers only); an
+    unreadable file is a one-line ConfigError."""
+    from torch_awft.nn._checkpoint import load_weights
+
+    return load_weights(path, "training checkpoint")
 
 
 # ---------------------------------------------------------------------------------------------
