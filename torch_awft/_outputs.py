@@ -50,13 +50,15 @@ def check_writable_folder(path: str | os.PathLike, option: str = "--out") -> Pat
     try:
         while not q.exists() and q != q.parent:
             q = q.parent
-        if not q.is_dir():
-            what = "is a file" if q == p else f"cannot be created ({q} is a file)"
-            raise OutputError(f"{where}: {what}, not a folder")
-        fd, probe = tempfile.mkstemp(dir=q, prefix=".awft-probe-")
+        folder = q.is_dir()
+        if folder:
+            fd, probe = tempfile.mkstemp(dir=q, prefix=".awft-probe-")
     except OSError as exc:
         raise OutputError(f"{where}: not writable ({exc.strerror or type(exc).__name__})") \
             from None
+    if not folder:
+        what = "is a file" if q == p else f"cannot be created ({q} is a file)"
+        raise OutputError(f"{where}: {what}, not a folder")
     os.close(fd)
     os.unlink(probe)
     return p

@@ -215,7 +215,11 @@ def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, An
                            summary["key"], settings.key_params(), settings.k,
                            settings.eigen_method, summary["seconds_prepare"], seconds_eigen,
                            scheduler="collection", mesh_key=summary.get("mesh_key"))
-    path = settings.cache().save(summary["key"], bases, bases.meta)
+    try:
+        path = settings.cache().save(summary["key"], bases, bases.meta)
+    except TorchAWFTError as exc:  # the entry cannot be written (a folder in its place)
+        result["error"] = str(exc)
+        return result
     result.update(status="done", cache_path=str(path), seconds_assemble=time.perf_counter() - t0)
     return result
 
