@@ -2,8 +2,7 @@
 
 A FAUST-sized entry (N = 6890, 9 operators, K = 200, float32 eigenvectors, 50 MB) is written
 once; then ``BasesCache.load`` is timed with and without :meth:`BasesCache.check_content`,
-interleaved, ``--repeats`` times each, and :meth:`BasesCache.probe` (the manifest's structural
-check) alone.  Prints medians and the ratio.
+interleaved, ``--repeats`` times each.  Prints medians and the ratio.
 """
 
 from __future__ import annotations
@@ -40,14 +39,14 @@ def main() -> None:
         cache.save(key, bases, {})
         checked = cache.check_content
         times: dict[str, list[float]] = {"load (with content check)": [],
-                                         "load (content check off)": [], "probe": []}
+                                         "load (content check off)": []}
         for _ in range(args.repeats):
             for label in times:
                 cache.check_content = (lambda *a: None) if "off" in label else checked
                 t = time.perf_counter()
-                ok = cache.probe(key, args.k) if label == "probe" else cache.load(key, args.k)
+                ok = cache.load(key, args.k)
                 times[label].append(time.perf_counter() - t)
-                assert ok is not None and ok is not False
+                assert ok is not None
         size = cache.path(key).stat().st_size / 1e6
     med = {k: statistics.median(v) * 1e3 for k, v in times.items()}
     base = med["load (content check off)"]

@@ -193,3 +193,16 @@ def test_cli_precompute_with_scheduler_none_honours_the_manifest(tmp_path, capsy
                  str(tmp_path / "x.json")]) == 2
     assert "--manifest needs --cache" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_structure_verification_still_catches_a_truncated_entry(tmp_path):
+    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
+    report = precompute_collection(paths, tmp_path / "cache", CONFIG, client="serial")
+    cache = BasesCache(tmp_path / "cache")
+    assert all(cache.probe(r.key, CONFIG.k, r.n_vertices) for r in report.records)
+    _truncate(cache.path(report[paths[0]].key))
+    assert not cache.probe(report[paths[0]].key, CONFIG.k)
+    again = precompute_collection(paths, tmp_path / "cache", CONFIG, client="serial",
+                                  verify="structure")
+    assert again[paths[0]].status == "done" and again[paths[1]].status == "cached"
+    assert any("corrupt" in w for w in again[paths[0]].warnings)  # the worker's read said so

@@ -20,8 +20,8 @@ finiteness, key) *and* content: eigenvalues ascending per operator and A-orthono
 ``|ΦᵀAΦ − I|`` on four sampled columns of every operator (:meth:`BasesCache.check_content`;
 ≈ 8 ms on a FAUST-sized 50 MB entry, +9 % on its ≈ 90 ms load, benchmarks/RESULTS.md).  A bad
 entry is reported with a warning and treated as a miss.  :meth:`BasesCache.probe` is the cheap
-structural check (zip directory, array headers, meta) used where reading whole entries would
-cost too much (the manifest of a collection).
+structural check (zip directory, array headers, meta: ≈ 1 ms) for callers that cannot afford
+to read whole entries (``precompute_collection(verify="structure")`` on huge collections).
 """
 
 from __future__ import annotations

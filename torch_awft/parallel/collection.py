@@ -306,8 +306,9 @@ class _Manifest:
     """The JSON manifest: read at the start, this run's records merged into the file on disk
     under a lock and rewritten atomically (throttled)."""
 
-    def __init__(self, path: Path | None, settings: _Settings, interval: float) -> None:
-        self.path, self.interval = path, interval
+    def __init__(self, path: Path | None, settings: _Settings, interval: float,
+                 verify: str = "full") -> None:
+        self.path, self.interval, self.verify = path, interval, verify
         self.settings = settings
         self.entries = self._read(warn=True)
         self.mine: dict[str, dict[str, Any]] = {}  # records of this run
@@ -341,10 +342,13 @@ class _Manifest:
             return None
         if key is not None and e.get("key") != key:
             return None
-        if not e.get("key") or cache.load(e["key"], self.settings.k,
-                                          e.get("n_vertices")) is None:
+        if not e.get("key"):
             return None
-        return e
+        if self.verify == "structure":
+            ok = cache.probe(e["key"], self.settings.k, e.get("n_vertices"))
+        else:
+            ok = cache.load(e["key"], self.settings.k, e.get("n_vertices")) is not None
+        return e if ok else None
 
     def update(self, record: ShapeRecord) -> None:
         self.mine[record.name] = record.to_json()
@@ -490,6 +494,7 @@ def precompute_collection(
     max_in_flight: int | None = None,
     manifest_interval: float = 5.0,
     jobs: int = 1,
+    verify: str = "full",
 ) -> CollectionReport:
     """Spectral bases of every shape of a collection, in a cache, over Dask or in-process.
 
@@ -514,6 +519,11 @@ def precompute_collection(
     manifest_interval : minimum seconds between manifest rewrites (always written at the end)
     jobs : with ``client="serial"``, worker processes for the operators of one shape
         (:func:`~torch_awft.geometry.eigen.eigenpairs_many`; 1 = the Dask tasks' code path)
+    verify : how a shape the manifest lists as done is re-checked before it is reported
+        ``cached``: ``"full"`` (default) reads and validates its cache entry as any load does
+        (≈ 0.1–0.3 s per FAUST shape, on this process); ``"structure"`` only
+        :meth:`BasesCache.probe` (≈ 1 ms: catches a missing, truncated or foreign file, values
+        are checked when the entry is read)
 
     Returns
     -------
@@ -537,7 +547,9 @@ def precompute_collection(
         manifest_path = None
     else:
         manifest_path = Path(manifest)
-    book = _Manifest(manifest_path, settings, manifest_interval)
+    if verify not in ("full", "structure"):
+        raise ConfigError(f"verify must be 'full' or 'structure', got {verify!r}")
+    book = _Manifest(manifest_path, settings, manifest_interval, verify)
     named = _names(list(items))
     records: dict[str, ShapeRecord] = {}
     t_start = time.perf_counter()
