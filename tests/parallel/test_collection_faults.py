@@ -206,3 +206,20 @@ def test_structure_verification_still_catches_a_truncated_entry(tmp_path):
                                   verify="structure")
     assert again[paths[0]].status == "done" and again[paths[1]].status == "cached"
     assert any("corrupt" in w for w in again[paths[0]].warnings)  # the worker's read said so
+
+
+def test_cli_describe_with_scheduler_none_honours_the_manifest(tmp_path, capsys):
+    from torch_awft.cli.main import main
+
+    paths = [_write(tmp_path / "m" / f"s{i}.ply", i, subdivisions=3) for i in range(2)]
+    manifest = tmp_path / "run.json"
+    argv = ["describe", *paths, "--preset", "hks", "--cache", str(tmp_path / "cache"),
+            "--out", str(tmp_path / "O"), "--scheduler", "none", "--manifest", str(manifest)]
+    assert main(argv) == 0
+    assert json.loads(manifest.read_text())["counts"] == {"done": 2, "cached": 0, "failed": 0}
+    first = {p: np.load(tmp_path / "O" / f"{Path(p).stem}.npy") for p in paths}
+    assert main(argv) == 0
+    assert json.loads(manifest.read_text())["counts"]["cached"] == 2
+    for p in paths:
+        np.testing.assert_array_equal(np.load(tmp_path / "O" / f"{Path(p).stem}.npy"),
+                                      first[p])

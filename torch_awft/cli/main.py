@@ -220,8 +220,12 @@ def cmd_describe(args: argparse.Namespace) -> int:
     stems = output_names(args.meshes, out)
     args.meshes = list(stems)
     mode = _scheduler(args, len(args.meshes), args.cache is not None)
-    if mode != "none":
+    if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
         return _describe_distributed(args, mode, stems)
+    if args.manifest:
+        from torch_awft.errors import ConfigError
+
+        raise ConfigError("--manifest needs --cache (it records the cache's entries)")
 
     def work(path: str) -> str:
         return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
@@ -231,7 +235,9 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
 
 def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> int:
-    """Precompute the bases over Dask (manifest, retries), then one describe task per mesh."""
+    """Precompute the bases as a collection (manifest; over Dask with retries, or in this
+    process with ``--scheduler none``), then describe each mesh (a Dask task, or in-process).
+    """
     import tempfile
     import uuid
 
@@ -248,26 +254,33 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
     cache = BasesCache(args.cache or tmp.name, dtype=cfg.cache_dtype)
     from torch_awft.parallel.collection import connect
 
+    serial = mode == "none"
     stack = contextlib.ExitStack()
-    client = stack.enter_context(connect(mode, args.workers))
+    client = stack.enter_context(connect("serial" if serial else mode, args.workers))
     failed = 0
     try:
         given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-        report = _collection(args, args.meshes, cfg, cache, client, given, label="describe")
+        report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
+                             label="describe", jobs=args.jobs if serial else 1)
         failed = len(report.failed)
         # absolute paths: the workers need not share this process's working directory
         ok = [r.name for r in report.records if r.status != "failed"]
         out = str(Path(args.out).absolute())
         root = str(cache.root.absolute())
-        run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
-        futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1, True,
-                                 str(stems[given.get(m, m)]),
-                                 key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
-                   given.get(m, m) for i, m in enumerate(ok)}
-        from distributed import as_completed
+        if serial:
+            results = ((given.get(m, m), _call(describe_one, m, args.preset, args.frames, root,
+                                               out, args.jobs, False, str(stems[given.get(m, m)])))
+                       for m in ok)
+        else:
+            run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
+            futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1,
+                                     True, str(stems[given.get(m, m)]),
+                                     key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
+                       given.get(m, m) for i, m in enumerate(ok)}
+            from distributed import as_completed
 
-        for fut in as_completed(futures):
-            path = futures[fut]
+            results = ((futures[fut], fut) for fut in as_completed(futures))
+        for path, fut in results:
             try:
                 line = fut.result()
             except TorchAWFTError as exc:
@@ -287,6 +300,21 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
     if failed:
         print(f"{failed} of {len(args.meshes)} meshes failed", file=sys.stderr)
     return 1 if failed else 0
+
+
+class _call:
+    """``fn(*args)`` run now, its outcome read as a Dask future's: ``result()`` re-raises."""
+
+    def __init__(self, fn, *args) -> None:
+        try:
+            self._value, self._error = fn(*args), None
+        except Exception as exc:  # re-raised by result(), as a future does
+            self._value, self._error = None, exc
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
