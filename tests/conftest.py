@@ -106,6 +106,17 @@ def make_mobius(n: int = 12) -> MeshArrays:
     return MeshArrays(v, f.astype(np.int64))
 
 
+def make_bumpy_ellipsoid(i: int = 0, subdivisions: int = 2) -> MeshArrays:
+    """A bumpy ellipsoid, a different shape for each ``i`` (subdivisions=2: 162 vertices,
+    3: 642), closed and outward; for tests that need several distinct shapes of one size."""
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    v = s.vertices * np.array([1.0, 0.6 + 0.05 * i, 0.45])
+    v = v * (1 + 0.08 * np.sin((2 + i % 3) * v[:, [0]]) * np.cos(2 * v[:, [1]]))
+    return MeshArrays(np.asarray(v, np.float64), np.asarray(s.faces, np.int64))
+
+
 class MeshFactory:
     """The ``make_*`` builders as a fixture (``meshes.cube()``, ``meshes.flat_grid(6)``, ...).
 
@@ -119,6 +130,7 @@ class MeshFactory:
     flat_grid = staticmethod(make_flat_grid)
     two_components = staticmethod(make_two_components)
     mobius = staticmethod(make_mobius)
+    bumpy_ellipsoid = staticmethod(make_bumpy_ellipsoid)
 
 
 @pytest.fixture

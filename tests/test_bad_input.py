@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +30,10 @@ from torch_awft.nn.descriptors import compute_descriptor
 CFG = "precompute:\n  alphas: [100]\n  thetas_deg: [0]\n  k: 6\n"
 
 
-def _mesh(path: Path, i: int = 0, subdivisions: int = 3) -> str:
-    s = trimesh.creation.icosphere(subdivisions=subdivisions)
-    v = s.vertices * np.array([1.0, 0.6 + 0.05 * i, 0.45])
-    v = v * (1 + 0.08 * np.sin((2 + i % 3) * v[:, [0]]) * np.cos(2 * v[:, [1]]))
+def _mesh(meshes, path: Path, i: int = 0, subdivisions: int = 3) -> str:
+    v, f = meshes.bumpy_ellipsoid(i, subdivisions)
     path.parent.mkdir(parents=True, exist_ok=True)
-    trimesh.Trimesh(v, s.faces, process=False).export(path)
+    trimesh.Trimesh(v, f, process=False).export(path)
     return str(path)
 
 
@@ -67,10 +64,10 @@ def _assert_one_line(err: str, *needles: str) -> None:
 
 
 @pytest.fixture
-def work(tmp_path, monkeypatch):
+def work(tmp_path, monkeypatch, meshes):
     """A folder with one good mesh and a config; cwd there; an untouched snapshot taker."""
     monkeypatch.chdir(tmp_path)
-    _mesh(tmp_path / "meshes" / "good.ply")
+    _mesh(meshes, tmp_path / "meshes" / "good.ply")
     (tmp_path / "cfg.yaml").write_text(CFG)
     (tmp_path / "afile").write_text("precious\n")
     return tmp_path
@@ -131,7 +128,6 @@ def test_bad_cache_folder_is_refused_before_computing(work, capsys, command, kin
 
 @pytest.mark.parametrize("command", list(_WRITERS))
 def test_outputs_that_would_collide_are_refused_before_computing(work, capsys, command):
-    shutil.copyfile(work / "meshes" / "good.ply", work / "meshes" / "twin.ply")
     trimesh.load(work / "meshes" / "good.ply", process=False).export(work / "meshes" / "good.off")
     before = _tree(work)
     argv = [_WRITERS[command][0], "meshes/good.ply", "meshes/good.off", *_WRITERS[command][2:]]
@@ -140,9 +136,9 @@ def test_outputs_that_would_collide_are_refused_before_computing(work, capsys, c
     assert _tree(work) == before
 
 
-def test_describe_mirrors_relative_paths_when_names_clash(work, capsys):
-    _mesh(work / "S1" / "s.off", 1)
-    _mesh(work / "S2" / "s.off", 2)
+def test_describe_mirrors_relative_paths_when_names_clash(work, capsys, meshes):
+    _mesh(meshes, work / "S1" / "s.off", 1)
+    _mesh(meshes, work / "S2" / "s.off", 2)
     assert main(["describe", "S1/s.off", "S2/s.off", "--preset", "hks", "--out", "O"]) == 0
     a, b = np.load(work / "O" / "S1" / "s.npy"), np.load(work / "O" / "S2" / "s.npy")
     assert a.shape == b.shape and not np.allclose(a, b)  # two results, none overwritten
@@ -156,8 +152,8 @@ def test_same_mesh_listed_twice_is_described_once(work, capsys):
     assert sorted(p.name for p in (work / "O").iterdir()) == ["good.json", "good.npy"]
 
 
-def test_one_unwritable_output_does_not_stop_the_others(work, capsys):
-    _mesh(work / "meshes" / "other.ply", 3)
+def test_one_unwritable_output_does_not_stop_the_others(work, capsys, meshes):
+    _mesh(meshes, work / "meshes" / "other.ply", 3)
     (work / "O" / "good.npy").mkdir(parents=True)  # a folder where a result goes
     rc = main(["describe", "meshes/good.ply", "meshes/other.ply", "--preset", "hks",
                "--out", "O"])
@@ -208,13 +204,13 @@ def test_a_bad_mesh_among_good_ones_is_reported_and_the_rest_computed(work, caps
 # ------------------------------------------------------------- cache, manifest, scheduler
 
 
-def test_cache_entry_that_is_a_folder_fails_that_mesh_only(work, capsys):
+def test_cache_entry_that_is_a_folder_fails_that_mesh_only(work, capsys, meshes):
     mesh = load_mesh(work / "meshes" / "good.ply")
     from torch_awft.geometry.config import load_config
 
     key = precompute(mesh, config=load_config(work / "cfg.yaml")).meta["key"]
     (work / "C" / f"{key}.npz").mkdir(parents=True)
-    _mesh(work / "meshes" / "other.ply", 3)
+    _mesh(meshes, work / "meshes" / "other.ply", 3)
     rc = main(["precompute", "meshes/good.ply", "meshes/other.ply", "--config",
                "cfg.yaml", "--cache", "C", "--scheduler", "none"])
     assert rc == 1
@@ -300,9 +296,9 @@ def test_evaluate_refuses_bad_names_and_checkpoints_before_computing(work, capsy
 # ------------------------------------------------------------- bases of another shape (API)
 
 
-def test_bases_of_another_shape_with_the_same_vertex_count_are_refused(work):
-    a = load_mesh(_mesh(work / "a.ply", 1))
-    b = load_mesh(_mesh(work / "b.ply", 2))
+def test_bases_of_another_shape_with_the_same_vertex_count_are_refused(work, meshes):
+    a = load_mesh(_mesh(meshes, work / "a.ply", 1))
+    b = load_mesh(_mesh(meshes, work / "b.ply", 2))
     assert a.n_vertices == b.n_vertices
     bases = precompute(b, alphas=[], thetas=[], k=200)
     assert bases.mesh_key is not None
@@ -314,9 +310,9 @@ def test_bases_of_another_shape_with_the_same_vertex_count_are_refused(work):
     assert d.shape[0] == b.n_vertices
 
 
-def test_hand_built_bases_are_checked_by_their_mass(work):
-    a = load_mesh(_mesh(work / "a.ply", 1))
-    b = load_mesh(_mesh(work / "b.ply", 2))
+def test_hand_built_bases_are_checked_by_their_mass(work, meshes):
+    a = load_mesh(_mesh(meshes, work / "a.ply", 1))
+    b = load_mesh(_mesh(meshes, work / "b.ply", 2))
     own = precompute(b, alphas=[], thetas=[], k=200)
     bare = SpectralBases(own.mass, own.area, own.configs, own.evals, own.evecs, {})
     assert bare.mesh_key is None
@@ -325,8 +321,8 @@ def test_hand_built_bases_are_checked_by_their_mass(work):
     compute_descriptor(b, "hks", bases=bare)
 
 
-def test_cached_bases_carry_the_mesh_key(work):
-    b = load_mesh(_mesh(work / "b.ply", 2))
+def test_cached_bases_carry_the_mesh_key(work, meshes):
+    b = load_mesh(_mesh(meshes, work / "b.ply", 2))
     first = precompute(b, alphas=[], thetas=[], k=20, cache=work / "C")
     again = precompute(b, alphas=[], thetas=[], k=20, cache=work / "C")
     assert "cache_path" in again.meta and again.mesh_key == first.mesh_key

@@ -28,9 +28,10 @@ from pathlib import Path
 from typing import IO, Any
 
 from torch_awft._atomic import atomic_write
-from torch_awft.errors import OutputError
+from torch_awft.errors import OutputError, TorchAWFTError
 
-__all__ = ["check_writable_folder", "output_file", "output_names"]
+__all__ = ["check_writable_folder", "failure_line", "output_file", "output_names",
+           "plan_outputs"]
 
 log = logging.getLogger(__name__)
 _VIRTUAL = ("/proc", "/sys", "/dev")
@@ -87,6 +88,26 @@ def output_names(meshes: Sequence[str], out: str | os.PathLike) -> dict[str, Pat
             raise OutputError(f"{other} and {m} would both write {Path(out) / n}.*: give "
                               "them different file names or run them separately")
     return {m: Path(out) / n for m, n in names.items()}
+
+
+def plan_outputs(meshes: Sequence[str], out: str | os.PathLike,
+                 cache: str | os.PathLike | None = None) -> dict[str, Path]:
+    """The checks of a per-mesh command before it computes anything: ``out`` (and ``cache``
+    when given) writable folders, then :func:`output_names` of ``meshes`` under ``out``."""
+    folder = check_writable_folder(out, "--out")
+    if cache:
+        check_writable_folder(cache, "--cache")
+    return output_names(meshes, folder)
+
+
+def failure_line(exc: BaseException, where: object) -> str:
+    """The one ``error:`` line of a mesh that failed with a library error or an OSError
+    (``where`` names it when the OSError does not say which file)."""
+    if isinstance(exc, TorchAWFTError):
+        return f"error: {exc}"
+    if isinstance(exc, OSError):
+        return f"error: {exc.filename or where}: cannot write ({exc.strerror or exc})"
+    return f"error: {where}: {type(exc).__name__}: {exc}"
 
 
 @contextmanager

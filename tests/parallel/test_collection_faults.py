@@ -24,12 +24,10 @@ CONFIG = PrecomputeConfig(alphas=(100.0,), thetas_deg=(0.0, 90.0), k=10)  # 3 op
 N_OPS = 3
 
 
-def _write(path: Path, i: int = 0, subdivisions: int = 2) -> str:
-    s = trimesh.creation.icosphere(subdivisions=subdivisions)
-    v = s.vertices * np.array([1.0, 0.6 + 0.05 * i, 0.45])
-    v = v * (1 + 0.08 * np.sin((2 + i % 3) * v[:, [0]]) * np.cos(2 * v[:, [1]]))
+def _write(meshes, path: Path, i: int = 0, subdivisions: int = 2) -> str:
+    v, f = meshes.bumpy_ellipsoid(i, subdivisions)
     path.parent.mkdir(parents=True, exist_ok=True)
-    trimesh.Trimesh(v, s.faces, process=False).export(path)
+    trimesh.Trimesh(v, f, process=False).export(path)
     return str(path)
 
 
@@ -43,16 +41,16 @@ def cluster():
 
 @pytest.mark.parametrize("repeat", range(4))
 def test_identical_meshes_share_one_computation_and_are_both_served(cluster, tmp_path,
-                                                                     repeat):
+                                                                     repeat, meshes):
     """PSB 243/251: two byte-identical files (and a third copy) in one collection."""
     from distributed import get_task_stream
 
-    first = _write(tmp_path / "a" / "shape.ply", repeat)
+    first = _write(meshes, tmp_path / "a" / "shape.ply", repeat)
     copies = [str(tmp_path / "b" / "shape.ply"), str(tmp_path / "c" / "other.ply")]
     for c in copies:
         Path(c).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(first, c)
-    other = _write(tmp_path / "d" / "different.ply", repeat + 7)
+    other = _write(meshes, tmp_path / "d" / "different.ply", repeat + 7)
     items = [first, copies[0], other, copies[1]]
     with get_task_stream(cluster) as ts:
         report = precompute_collection(items, tmp_path / "cache", CONFIG, client=cluster)
@@ -75,8 +73,8 @@ def test_identical_meshes_share_one_computation_and_are_both_served(cluster, tmp
         assert BasesCache(tmp_path / "cache").load(keys[p], CONFIG.k) is not None
 
 
-def test_identical_meshes_in_one_serial_collection(tmp_path):
-    first = _write(tmp_path / "a" / "s.ply")
+def test_identical_meshes_in_one_serial_collection(tmp_path, meshes):
+    first = _write(meshes, tmp_path / "a" / "s.ply")
     second = tmp_path / "b" / "s.ply"
     second.parent.mkdir()
     shutil.copyfile(first, second)
@@ -94,8 +92,8 @@ def _truncate(path: Path) -> None:
 
 
 @pytest.mark.parametrize("damage", ["truncated", "deleted", "garbage"])
-def test_damaged_entry_behind_the_manifest_is_recomputed(tmp_path, damage):
-    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
+def test_damaged_entry_behind_the_manifest_is_recomputed(tmp_path, damage, meshes):
+    paths = [_write(meshes, tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
     report = precompute_collection(paths, tmp_path / "cache", CONFIG, client="serial")
     assert sorted(report.computed) == sorted(paths)
     entry = BasesCache(tmp_path / "cache").path(report[paths[0]].key)
@@ -144,8 +142,8 @@ def test_mesh_edited_in_place_with_same_size_and_mtime_is_recomputed(tmp_path):
     assert again.records[0].key != first.records[0].key
 
 
-def test_two_runs_sharing_one_manifest_keep_each_others_records(tmp_path):
-    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(4)]
+def test_two_runs_sharing_one_manifest_keep_each_others_records(tmp_path, meshes):
+    paths = [_write(meshes, tmp_path / "m" / f"s{i}.ply", i) for i in range(4)]
     manifest = tmp_path / "shared.json"
     errors: list[BaseException] = []
 
@@ -170,10 +168,10 @@ def test_two_runs_sharing_one_manifest_keep_each_others_records(tmp_path):
     assert sorted(again.cached) == sorted(paths)
 
 
-def test_cli_precompute_with_scheduler_none_honours_the_manifest(tmp_path, capsys):
+def test_cli_precompute_with_scheduler_none_honours_the_manifest(tmp_path, capsys, meshes):
     from torch_awft.cli.main import main
 
-    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
+    paths = [_write(meshes, tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("precompute:\n  alphas: [100]\n  thetas_deg: [0]\n  k: 6\n")
     manifest = tmp_path / "run.json"
@@ -195,8 +193,8 @@ def test_cli_precompute_with_scheduler_none_honours_the_manifest(tmp_path, capsy
     assert not (tmp_path / "x.json").exists()
 
 
-def test_structure_verification_still_catches_a_truncated_entry(tmp_path):
-    paths = [_write(tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
+def test_structure_verification_still_catches_a_truncated_entry(tmp_path, meshes):
+    paths = [_write(meshes, tmp_path / "m" / f"s{i}.ply", i) for i in range(2)]
     report = precompute_collection(paths, tmp_path / "cache", CONFIG, client="serial")
     cache = BasesCache(tmp_path / "cache")
     assert all(cache.probe(r.key, CONFIG.k, r.n_vertices) for r in report.records)
@@ -208,10 +206,10 @@ def test_structure_verification_still_catches_a_truncated_entry(tmp_path):
     assert any("corrupt" in w for w in again[paths[0]].warnings)  # the worker's read said so
 
 
-def test_cli_describe_with_scheduler_none_honours_the_manifest(tmp_path, capsys):
+def test_cli_describe_with_scheduler_none_honours_the_manifest(tmp_path, capsys, meshes):
     from torch_awft.cli.main import main
 
-    paths = [_write(tmp_path / "m" / f"s{i}.ply", i, subdivisions=3) for i in range(2)]
+    paths = [_write(meshes, tmp_path / "m" / f"s{i}.ply", i, subdivisions=3) for i in range(2)]
     manifest = tmp_path / "run.json"
     argv = ["describe", *paths, "--preset", "hks", "--cache", str(tmp_path / "cache"),
             "--out", str(tmp_path / "O"), "--scheduler", "none", "--manifest", str(manifest)]

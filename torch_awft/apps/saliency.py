@@ -1302,22 +1302,17 @@ def cli_command(args: argparse.Namespace) -> int:
     (:mod:`torch_awft._outputs`); a mesh that fails (bad file, unwritable output) is one line
     on stderr and the others go on (exit 1).
     """
-    from torch_awft._outputs import check_writable_folder, output_names
+    from torch_awft._outputs import failure_line, plan_outputs
     from torch_awft.errors import TorchAWFTError
 
-    out = check_writable_folder(args.output, "--out")  # before computing anything
-    if args.cache:
-        check_writable_folder(args.cache, "--cache")
-    stems = output_names(args.meshes, out)
+    stems = plan_outputs(args.meshes, args.output, args.cache)  # before computing anything
     failed = 0
     for path, stem in stems.items():
         try:
             line = _saliency_one(args, path, stem)
         except (TorchAWFTError, OSError) as exc:  # a bad mesh, an unwritable output: go on
             failed += 1
-            print(f"error: {exc}" if isinstance(exc, TorchAWFTError) else
-                  f"error: {exc.filename or stem}: cannot write ({exc.strerror})",
-                  file=sys.stderr)
+            print(failure_line(exc, stem), file=sys.stderr)
             continue
         print(line, file=sys.stdout)
     if failed:

@@ -1259,12 +1259,9 @@ def run_segment(args: Any) -> int:
         print("error: give --segments K (or --eval SEG... for the PSB ByModel rule)",
               file=sys.stderr)
         return 2
-    from torch_awft._outputs import check_writable_folder, output_file, output_names
+    from torch_awft._outputs import failure_line, output_file, plan_outputs
 
-    out = check_writable_folder(args.out, "--out")  # before computing anything
-    if args.cache:
-        check_writable_folder(args.cache, "--cache")
-    stems = output_names(args.meshes, out)
+    stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
     failed = 0
     for path, stem in stems.items():
         try:
@@ -1298,9 +1295,7 @@ def run_segment(args: Any) -> int:
                                     f"{stem}.png", title=f"{stem.name}: {args.preset}, K={k}")
         except (TorchAWFTError, OSError) as exc:  # this output is unwritable: others go on
             failed += 1
-            print(f"error: {exc}" if isinstance(exc, TorchAWFTError) else
-                  f"error: {exc.filename or stem}: cannot write ({exc.strerror})",
-                  file=sys.stderr)
+            print(failure_line(exc, stem), file=sys.stderr)
             continue
         t = sum(res.timings.values())
         stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())

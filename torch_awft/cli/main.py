@@ -211,13 +211,11 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
-    from torch_awft._outputs import check_writable_folder, output_names
+    from torch_awft._outputs import plan_outputs
 
     _read_mesh_list(args)
-    out = check_writable_folder(args.out, "--out")  # before computing: nothing lost later
-    if args.cache:
-        check_writable_folder(args.cache, "--cache")
-    stems = output_names(args.meshes, out)
+    stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
+    out = Path(args.out).expanduser().absolute()
     args.meshes = list(stems)
     mode = _scheduler(args, len(args.meshes), args.cache is not None)
     if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
@@ -252,6 +250,7 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
             raise ConfigError(f"--scheduler {mode} needs --cache on a folder the workers share")
         tmp = tempfile.TemporaryDirectory(prefix="awft-bases-")
     cache = BasesCache(args.cache or tmp.name, dtype=cfg.cache_dtype)
+    from torch_awft._outputs import failure_line
     from torch_awft.parallel.collection import connect
 
     serial = mode == "none"
@@ -283,13 +282,9 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
         for path, fut in results:
             try:
                 line = fut.result()
-            except TorchAWFTError as exc:
+            except Exception as exc:  # a library error, a worker lost too often: go on
                 failed += 1
-                print(f"error: {exc}", file=sys.stderr)
-                continue
-            except Exception as exc:  # a worker lost too often, an I/O error: go on
-                failed += 1
-                print(f"error: {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                print(failure_line(exc, path), file=sys.stderr)
                 continue
             if not args.quiet:
                 print(f"{path}: {line}")
