@@ -327,3 +327,25 @@ def test_cached_bases_carry_the_mesh_key(work, meshes):
     again = precompute(b, alphas=[], thetas=[], k=20, cache=work / "C")
     assert "cache_path" in again.meta and again.mesh_key == first.mesh_key
     assert again.truncate(5).mesh_key == first.mesh_key
+
+
+def test_segment_unknown_preset_is_refused_before_reading_a_mesh(work, capsys):
+    before = _tree(work)
+    assert main(["segment", "meshes/good.ply", "--segments", "3", "--preset", "sift",
+                 "--out", "o"]) == 2
+    _assert_one_line(capsys.readouterr().err, "unknown preset", "sift")
+    assert _tree(work) == before
+
+
+@pytest.mark.parametrize("argv", [
+    ["saliency", "meshes/good.ply", "--method", "sift", "--out", "o"],
+    ["describe", "meshes/good.ply", "--preset", "sift", "--out", "o"],
+], ids=["saliency method", "describe preset"])
+def test_unknown_choice_is_a_usage_error(work, capsys, argv):
+    before = _tree(work)
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "invalid choice: 'sift'" in err
+    assert _tree(work) == before

@@ -71,11 +71,13 @@ def output_names(meshes: Sequence[str], out: str | os.PathLike) -> dict[str, Pat
     Raises OutputError when two meshes would write the same files (see the module doc).
     """
     unique: dict[str, Path] = {}
+    seen_paths: set[Path] = set()
     for m in meshes:
         resolved = Path(m).expanduser().resolve()
-        if any(r == resolved for r in unique.values()):
+        if resolved in seen_paths:
             log.warning("%s listed twice: done once", m)
             continue
+        seen_paths.add(resolved)
         unique[m] = resolved
     names = {m: Path(r.stem) for m, r in unique.items()}
     if len({str(n).casefold() for n in names.values()}) < len(names):
@@ -102,11 +104,11 @@ def plan_outputs(meshes: Sequence[str], out: str | os.PathLike,
 
 def failure_line(exc: BaseException, where: object) -> str:
     """The one ``error:`` line of a mesh that failed with a library error or an OSError
-    (``where`` names it when the OSError does not say which file)."""
+    (``where`` names the mesh's outputs when the OSError does not say which file)."""
     if isinstance(exc, TorchAWFTError):
         return f"error: {exc}"
     if isinstance(exc, OSError):
-        return f"error: {exc.filename or where}: cannot write ({exc.strerror or exc})"
+        return f"error: {exc.filename or where}: {exc.strerror or exc}"
     return f"error: {where}: {type(exc).__name__}: {exc}"
 
 

@@ -470,6 +470,7 @@ def test_segment_mesh_uses_the_descriptor_contract(monkeypatch):
 
     fake = types.ModuleType("torch_awft.nn.descriptors")
     fake.compute_descriptor = compute_descriptor
+    fake.PRESETS = {"segmentation": None}  # run_segment checks the preset name first
     monkeypatch.setitem(sys.modules, "torch_awft.nn.descriptors", fake)
     from torch_awft.geometry.mesh import load_mesh
 
@@ -506,6 +507,7 @@ def test_run_segment_command(tmp_path, monkeypatch, capsys):
 
     fake = types.ModuleType("torch_awft.nn.descriptors")
     fake.compute_descriptor = compute_descriptor
+    fake.PRESETS = {"segmentation": None}  # run_segment checks the preset name first
     monkeypatch.setitem(sys.modules, "torch_awft.nn.descriptors", fake)
     p = argparse.ArgumentParser()
     add_segment_arguments(p)

@@ -1260,7 +1260,12 @@ def run_segment(args: Any) -> int:
               file=sys.stderr)
         return 2
     from torch_awft._outputs import failure_line, output_file, plan_outputs
+    from torch_awft.nn.descriptors import PRESETS
 
+    if args.preset not in PRESETS:  # before any mesh is read
+        print(f"error: unknown preset {args.preset!r}; choose from {sorted(PRESETS)}",
+              file=sys.stderr)
+        return 2
     stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
     failed = 0
     for path, stem in stems.items():

@@ -32,6 +32,7 @@ import logging
 import os
 import warnings
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -124,8 +125,9 @@ class BasesCache:
         return bases.truncate(k) if bases.k > k else bases
 
     def probe(self, key: str, k: int, n_vertices: int | None = None) -> bool:
-        """Whether the entry looks whole without reading its arrays: the zip directory, the
-        meta (key, format), the array headers (shapes, dtypes, ``k`` pairs or more) and sizes.
+        """Whether the entry looks whole without reading its arrays: the zip directory (at
+        the end of the file), the meta (key, format) and the array headers (consistent
+        shapes, ``k`` pairs or more, ``n_vertices`` when given).
 
         Catches a missing, truncated or foreign file; values are checked by :meth:`load`.
         """
@@ -157,7 +159,7 @@ class BasesCache:
         steps = np.diff(evals, axis=1)
         if (steps < -1e-9 * np.maximum(1.0, np.abs(evals[:, 1:]))).any():
             raise ValueError("eigenvalues not ascending")
-        rng = np.random.default_rng(int(key[:12], 16))  # deterministic, different per entry
+        rng = np.random.default_rng(zlib.crc32(key.encode()))  # deterministic, per entry
         cols = np.unique(np.r_[0, k - 1, rng.choice(k, size=min(k, 2), replace=False)])
         phi = np.asarray(evecs[:, :, cols], np.float64)
         gram = np.einsum("oni,n,onj->oij", phi, mass, phi)

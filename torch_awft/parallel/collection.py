@@ -472,12 +472,14 @@ def _file_stat(item: str | Mesh) -> dict[str, Any] | None:
     if isinstance(item, Mesh):
         return None
     try:
+        h = hashlib.sha256()
         with open(item, "rb") as fh:
             st = os.fstat(fh.fileno())
-            digest = hashlib.file_digest(fh, "sha256").hexdigest()
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
     except OSError:
         return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": digest}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": h.hexdigest()}
 
 
 def precompute_collection(
