@@ -1325,10 +1325,16 @@ def run_segment(args: Any) -> int:
         print("error: give --segments K (or --eval SEG... for the PSB ByModel rule)",
               file=sys.stderr)
         return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from torch_awft._outputs import failure_line, output_file, plan_outputs
+    from torch_awft.nn.descriptors import PRESETS
+
+    if args.preset not in PRESETS:  # before any mesh is read
+        print(f"error: unknown preset {args.preset!r}; choose from {sorted(PRESETS)}",
+              file=sys.stderr)
+        return 2
+    stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
     failed = 0
-    for path in args.meshes:
+    for path, stem in stems.items():
         try:
             mesh = load_mesh(path)
             humans = [read_seg(s, mesh.n_faces) for s in (args.eval or [])]
@@ -1345,25 +1351,29 @@ def run_segment(args: Any) -> int:
             failed += 1
             print(f"error: {path}: {exc}", file=sys.stderr)
             continue
-        stem = Path(path).stem
-        with atomic_write(out / f"{stem}.seg") as fh:
-            np.savetxt(fh, res.face_labels, fmt="%d")
-        with atomic_write(out / f"{stem}.npz") as fh:
-            np.savez_compressed(
-                fh, labels=res.labels, face_labels=res.face_labels,
-                confidence=res.confidence, soft=res.soft.astype(np.float32),
-                objective=res.objective, params=json.dumps(res.params, default=str),
-                timings=json.dumps(res.timings),
-            )
-        if args.png:
-            render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
-                                out / f"{stem}.png", title=f"{stem}: {args.preset}, K={k}")
+        try:
+            with output_file(f"{stem}.seg") as fh:
+                np.savetxt(fh, res.face_labels, fmt="%d")
+            with output_file(f"{stem}.npz") as fh:
+                np.savez_compressed(
+                    fh, labels=res.labels, face_labels=res.face_labels,
+                    confidence=res.confidence, soft=res.soft.astype(np.float32),
+                    objective=res.objective, params=json.dumps(res.params, default=str),
+                    timings=json.dumps(res.timings),
+                )
+            if args.png:
+                render_segmentation(mesh.vertices, mesh.faces, res.face_labels,
+                                    f"{stem}.png", title=f"{stem.name}: {args.preset}, K={k}")
+        except (TorchAWFTError, OSError) as exc:  # this output is unwritable: others go on
+            failed += 1
+            print(failure_line(exc, stem), file=sys.stderr)
+            continue
         t = sum(res.timings.values())
         stages = ", ".join(f"{name} {sec:.1f}" for name, sec in res.timings.items())
         if not getattr(args, "quiet", False):
             print(f"{path}: {res.n_segments} segments (K={k}), {res.n_atoms} atoms, "
                   f"{res.n_iter} iterations{' (converged)' if res.converged else ''}, "
-                  f"{t:.1f} s ({stages}) -> {out / (stem + '.seg')}")
+                  f"{t:.1f} s ({stages}) -> {stem}.seg")
         if humans:
             ev = evaluate_segmentation(mesh.vertices, mesh.faces, res.face_labels, humans,
                                        pred_vertex_labels=res.labels)

@@ -65,7 +65,7 @@ def _scheduler(args: argparse.Namespace, n_shapes: int, have_cache: bool) -> str
 
 
 def _collection(args, items, cfg, cache, client, given: dict[str, str] | None = None,
-                label: str = "precompute"):
+                label: str = "precompute", jobs: int = 1):
     """precompute_collection with one output line per shape, as the in-process path prints."""
     from torch_awft.parallel.collection import precompute_collection
 
@@ -81,7 +81,7 @@ def _collection(args, items, cfg, cache, client, given: dict[str, str] | None = 
                   f"N={rec.n_vertices}, {rec.seconds.get('wall', 0.0):.2f} s")
 
     return precompute_collection(items, cache, cfg, client=client, manifest=args.manifest,
-                                 progress=shown and len(items) > 1, on_result=line)
+                                 progress=shown and len(items) > 1, on_result=line, jobs=jobs)
 
 
 def _config(args: argparse.Namespace):
@@ -139,21 +139,30 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
     _read_mesh_list(args)
     cfg = _config(args)
+    if args.cache:
+        from torch_awft._outputs import check_writable_folder
+
+        check_writable_folder(args.cache, "--cache")
     cache = BasesCache(args.cache, dtype=cfg.cache_dtype) if args.cache else None
     if cache is None:
+        if args.manifest:
+            from torch_awft.errors import ConfigError
+
+            raise ConfigError("--manifest needs --cache (it records the cache's entries)")
         log.warning("no --cache given: results are computed and discarded")
 
     mode = _scheduler(args, len(args.meshes), cache is not None)
-    if mode != "none":
+    if mode != "none" or cache is not None:  # a cache: the manifest, whatever the scheduler
         from torch_awft.errors import ConfigError
 
         if cache is None:
             raise ConfigError(f"--scheduler {mode} needs --cache (workers write the entries)")
         from torch_awft.parallel.collection import connect
 
-        with connect(mode, args.workers) as client:
+        with connect("serial" if mode == "none" else mode, args.workers) as client:
             given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-            report = _collection(args, args.meshes, cfg, cache, client, given)
+            report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
+                                 jobs=args.jobs)
         if not args.quiet:
             print(f"{report.summary()}; manifest {report.manifest}")
         if report.failed:
@@ -171,8 +180,9 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
 
 def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int = 1,
-                 single_thread: bool = False) -> str:
-    """Descriptor of one mesh written as ``OUT/<stem>.npy`` ``(N, C)`` and ``.json`` (atomic).
+                 single_thread: bool = False, stem: str | None = None) -> str:
+    """Descriptor of one mesh written as ``<stem>.npy`` ``(N, C)`` and ``.json`` (atomic);
+    ``stem`` from :func:`torch_awft._outputs.output_names` (default ``OUT/<mesh stem>``).
 
     A Dask task when ``describe`` runs with a scheduler (then on one torch thread).
     """
@@ -180,7 +190,7 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
 
     import numpy as np
 
-    from torch_awft._atomic import atomic_write
+    from torch_awft._outputs import output_file
     from torch_awft.geometry.mesh import load_mesh
     from torch_awft.nn.descriptors import PRESETS, compute_descriptor, preset_config
 
@@ -190,34 +200,44 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
         torch.set_num_threads(1)
     desc, names = compute_descriptor(load_mesh(path), preset, frames=frames, cache=cache,
                                      jobs=jobs)
-    stem = Path(out) / Path(path).stem
-    with atomic_write(f"{stem}.npy") as fh:
+    stem = Path(stem) if stem else Path(out) / Path(path).stem
+    with output_file(f"{stem}.npy") as fh:
         np.save(fh, desc)
     meta = {
         "mesh": str(path), "preset": preset, "frames": frames, "shape": list(desc.shape),
         "channels": names, "precompute": preset_config(PRESETS[preset], frames).to_dict(),
     }
-    with atomic_write(f"{stem}.json", "w") as fh:
+    with output_file(f"{stem}.json", "w") as fh:
         fh.write(json.dumps(meta, indent=1))
     return f"{desc.shape[0]} x {desc.shape[1]} -> {stem}.npy"
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
+    from torch_awft._outputs import plan_outputs
+
     _read_mesh_list(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
+    out = Path(args.out).expanduser().absolute()
+    args.meshes = list(stems)
     mode = _scheduler(args, len(args.meshes), args.cache is not None)
-    if mode != "none":
-        return _describe_distributed(args, mode)
+    if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
+        return _describe_distributed(args, mode, stems)
+    if args.manifest:
+        from torch_awft.errors import ConfigError
+
+        raise ConfigError("--manifest needs --cache (it records the cache's entries)")
 
     def work(path: str) -> str:
-        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs)
+        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
+                            stem=str(stems[path]))
 
     return _each_mesh(args, "describe", work)
 
 
-def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
-    """Precompute the bases over Dask (manifest, retries), then one describe task per mesh."""
+def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> int:
+    """Precompute the bases as a collection (manifest; over Dask with retries, or in this
+    process with ``--scheduler none``), then describe each mesh (a Dask task, or in-process).
+    """
     import tempfile
     import uuid
 
@@ -232,36 +252,41 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
             raise ConfigError(f"--scheduler {mode} needs --cache on a folder the workers share")
         tmp = tempfile.TemporaryDirectory(prefix="awft-bases-")
     cache = BasesCache(args.cache or tmp.name, dtype=cfg.cache_dtype)
+    from torch_awft._outputs import failure_line
     from torch_awft.parallel.collection import connect
 
+    serial = mode == "none"
     stack = contextlib.ExitStack()
-    client = stack.enter_context(connect(mode, args.workers))
+    client = stack.enter_context(connect("serial" if serial else mode, args.workers))
     failed = 0
     try:
         given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-        report = _collection(args, args.meshes, cfg, cache, client, given, label="describe")
+        report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
+                             label="describe", jobs=args.jobs if serial else 1)
         failed = len(report.failed)
         # absolute paths: the workers need not share this process's working directory
         ok = [r.name for r in report.records if r.status != "failed"]
         out = str(Path(args.out).absolute())
         root = str(cache.root.absolute())
-        run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
-        futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1, True,
-                                 key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
-                   given.get(m, m) for i, m in enumerate(ok)}
-        from distributed import as_completed
+        if serial:
+            results = ((given.get(m, m), _call(describe_one, m, args.preset, args.frames, root,
+                                               out, args.jobs, False, str(stems[given.get(m, m)])))
+                       for m in ok)
+        else:
+            run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
+            futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1,
+                                     True, str(stems[given.get(m, m)]),
+                                     key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
+                       given.get(m, m) for i, m in enumerate(ok)}
+            from distributed import as_completed
 
-        for fut in as_completed(futures):
-            path = futures[fut]
+            results = ((futures[fut], fut) for fut in as_completed(futures))
+        for path, fut in results:
             try:
                 line = fut.result()
-            except TorchAWFTError as exc:
+            except Exception as exc:  # a library error, a worker lost too often: go on
                 failed += 1
-                print(f"error: {exc}", file=sys.stderr)
-                continue
-            except Exception as exc:  # a worker lost too often, an I/O error: go on
-                failed += 1
-                print(f"error: {path}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                print(failure_line(exc, path), file=sys.stderr)
                 continue
             if not args.quiet:
                 print(f"{path}: {line}")
@@ -274,14 +299,34 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
     return 1 if failed else 0
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from torch_awft.apps.correspondence import make_dataset, run_evaluation
+class _call:
+    """``fn(*args)`` run now, its outcome read as a Dask future's: ``result()`` re-raises."""
 
+    def __init__(self, fn, *args) -> None:
+        try:
+            self._value, self._error = fn(*args), None
+        except Exception as exc:  # re-raised by result(), as a future does
+            self._value, self._error = None, exc
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from torch_awft._outputs import check_writable_folder
+    from torch_awft.apps.correspondence import check_evaluation, make_dataset, run_evaluation
+
+    check_writable_folder(args.out, "--out")  # every check before anything is computed
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    check_evaluation(methods, args.pipeline)
     ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
     pairs = ds.pairs(args.protocol)
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     frames = [f.strip() for f in args.frames.split(",")]
     t = time.perf_counter()
     used = sorted({i for p in pairs for i in p})

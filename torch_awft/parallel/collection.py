@@ -17,16 +17,20 @@ Work is scheduled per (shape, operator)::
   shipped rather than rebuilt per operator, which would repeat the curvature pass O times);
 * ``summary`` is a tiny task on the same worker, so the client learns the status without
   fetching the matrices;
-* one ``eigen`` task per operator (one BLAS thread, :func:`~torch_awft.geometry.eigen.eigenpairs` with
-  the same seed as the serial path, so results are bit-identical to :func:`precompute` run on
-  one BLAS thread); its eigenvectors travel in the cache's storage dtype;
+* one ``eigen`` task per operator (one BLAS thread,
+  :func:`~torch_awft.geometry.eigen.eigenpairs` with the same seed as the serial path, so
+  results are bit-identical to :func:`precompute` run on one BLAS thread); its eigenvectors
+  travel in the cache's storage dtype;
 * ``assemble`` stacks the pairs and is the only writer: :meth:`BasesCache.save` writes to a
   temporary file and renames it, so a worker killed at any point never leaves a half entry.
 
 Task keys are derived from the content (name, cache key, settings) plus a random id of the
-run, so within a run a retried or recomputed task is the same task (and identical shapes share
-their eigen tasks), while a rerun right after an interrupted one never meets the keys the
-scheduler is still cancelling (a resubmitted cancelled key can come back cancelled).
+run, so within a run a retried or recomputed task is the same task, while a rerun right after
+an interrupted one never meets the keys the scheduler is still cancelling (a resubmitted
+cancelled key can come back cancelled).  Byte-identical shapes (same cache key) are computed
+once: the first one to be prepared submits the eigen and assemble tasks, the others wait for
+it and are recorded ``done`` with ``same_as`` naming it (submitting the same eigen keys again
+with another prepare task as dependency is what made Dask mix the two up).
 
 A worker that dies costs a re-run of its task (the scheduler's
 ``distributed.scheduler.allowed-failures``, default 3, then ``KilledWorker``); an exception
@@ -36,10 +40,13 @@ is recorded with its message.
 
 The *manifest* is a JSON file (default ``<cache>/manifest-<settings hash>.json``) listing each
 shape with its cache key, status (``done`` | ``cached`` | ``failed``), timings and error,
-rewritten atomically as shapes complete (at most every ``manifest_interval`` seconds).  A
-rerun skips shapes whose manifest entry is ``done``/``cached`` for the same settings and
-unchanged file (size, mtime) *and* whose cache entry exists; everything else, failed shapes
-included, is scheduled again.
+rewritten as shapes complete (at most every ``manifest_interval`` seconds) by an atomic
+read-modify-write under a lock (``<manifest>.lock``), so runs sharing one manifest merge their
+records instead of erasing each other's (the newest record of a shape wins).  A rerun skips
+shapes whose manifest entry is ``done``/``cached`` for the same settings and unchanged file
+(size, mtime *and* SHA-256 of the bytes, so an edit that keeps size and mtime is seen) *and*
+whose cache entry validates (:meth:`BasesCache.load`: structure and content; a truncated or
+damaged entry is recomputed); everything else, failed shapes included, is scheduled again.
 """
 
 from __future__ import annotations
@@ -57,10 +64,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from torch_awft._atomic import atomic_write
+from torch_awft._atomic import atomic_write, file_lock
 from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig
-from torch_awft.geometry.cache import BasesCache, cache_key
+from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.mesh import Mesh
 
@@ -146,6 +153,7 @@ def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
             out["source"] = mesh.source
             out["n_vertices"] = mesh.n_vertices
             out["key"] = key = cache_key(mesh.vertices, mesh.faces, settings.key_params())
+            out["mesh_key"] = mesh_key(mesh.vertices, mesh.faces)
             hit = settings.cache().load(key, settings.k, mesh.n_vertices)
             if hit is not None:
                 out["status"] = "cached"
@@ -206,8 +214,12 @@ def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, An
                            [(p["evals"], p["evecs"]) for p in pairs], summary.get("source"),
                            summary["key"], settings.key_params(), settings.k,
                            settings.eigen_method, summary["seconds_prepare"], seconds_eigen,
-                           scheduler="collection")
-    path = settings.cache().save(summary["key"], bases, bases.meta)
+                           scheduler="collection", mesh_key=summary.get("mesh_key"))
+    try:
+        path = settings.cache().save(summary["key"], bases, bases.meta)
+    except TorchAWFTError as exc:  # the entry cannot be written (a folder in its place)
+        result["error"] = str(exc)
+        return result
     result.update(status="done", cache_path=str(path), seconds_assemble=time.perf_counter() - t0)
     return result
 
@@ -223,7 +235,8 @@ class ShapeRecord:
     manifest or by a validated cache read) or ``"failed"`` (``error`` says why).  Timings in
     seconds: ``prepare`` (load, key, matrices), ``eigen`` (sum of the O solves, i.e. CPU time
     on one core), ``assemble`` (stack + write), ``wall`` (submission to completion as seen by
-    the client, queueing included).
+    the client, queueing included).  ``same_as`` names the shape of this run whose
+    computation served this one (byte-identical meshes share one cache key and one entry).
     """
 
     name: str
@@ -235,9 +248,10 @@ class ShapeRecord:
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
-    file: dict[str, int] | None = None
+    file: dict[str, Any] | None = None
     settings: str | None = None
     finished: float | None = None
+    same_as: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -289,26 +303,36 @@ class CollectionReport:
 
 
 class _Manifest:
-    """The JSON manifest: read once, updated in memory, rewritten atomically (throttled)."""
+    """The JSON manifest: read at the start, this run's records merged into the file on disk
+    under a lock and rewritten atomically (throttled)."""
 
-    def __init__(self, path: Path | None, settings: _Settings, interval: float) -> None:
-        self.path, self.interval = path, interval
-        self.entries: dict[str, dict[str, Any]] = {}
+    def __init__(self, path: Path | None, settings: _Settings, interval: float,
+                 verify: str = "full") -> None:
+        self.path, self.interval, self.verify = path, interval, verify
         self.settings = settings
+        self.entries = self._read(warn=True)
+        self.mine: dict[str, dict[str, Any]] = {}  # records of this run
         self._last_write = 0.0
         self._dirty = False
-        if path is not None and path.exists():
-            try:
-                data = json.loads(path.read_text())
-                if data.get("format") != MANIFEST_FORMAT:
-                    raise ValueError(f"manifest format {data.get('format')!r}")
-                self.entries = dict(data.get("shapes", {}))
-            except (OSError, ValueError, AttributeError) as exc:
-                warnings.warn(f"{path}: ignoring unreadable manifest ({exc})", stacklevel=3)
 
-    def reusable(self, name: str, file: dict[str, int] | None, key: str | None,
+    def _read(self, warn: bool = False) -> dict[str, dict[str, Any]]:
+        if self.path is None or not self.path.exists():
+            return {}
+        try:
+            data = json.loads(self.path.read_text())
+            if data.get("format") != MANIFEST_FORMAT:
+                raise ValueError(f"manifest format {data.get('format')!r}")
+            return dict(data.get("shapes", {}))
+        except (OSError, ValueError, AttributeError) as exc:
+            if warn:
+                warnings.warn(f"{self.path}: ignoring unreadable manifest ({exc})",
+                              stacklevel=4)
+            return {}
+
+    def reusable(self, name: str, file: dict[str, Any] | None, key: str | None,
                  cache: BasesCache) -> dict[str, Any] | None:
-        """The entry of ``name`` if it can be trusted without touching the mesh."""
+        """The entry of ``name`` if it can be trusted without touching the mesh: same
+        settings, same file bytes, and a cache entry that validates."""
         e = self.entries.get(name)
         if not e or e.get("status") not in ("done", "cached"):
             return None
@@ -318,12 +342,16 @@ class _Manifest:
             return None
         if key is not None and e.get("key") != key:
             return None
-        if not e.get("key") or e["key"] not in cache:
+        if not e.get("key"):
             return None
-        return e
+        if self.verify == "structure":
+            ok = cache.probe(e["key"], self.settings.k, e.get("n_vertices"))
+        else:
+            ok = cache.load(e["key"], self.settings.k, e.get("n_vertices")) is not None
+        return e if ok else None
 
     def update(self, record: ShapeRecord) -> None:
-        self.entries[record.name] = record.to_json()
+        self.mine[record.name] = record.to_json()
         self._dirty = True
         self.flush(force=False)
 
@@ -333,12 +361,18 @@ class _Manifest:
         now = time.monotonic()
         if not force and now - self._last_write < self.interval:
             return
-        counts = {s: sum(e.get("status") == s for e in self.entries.values()) for s in STATUSES}
-        doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
-               "settings": self.settings.token(), "updated": time.time(), "counts": counts,
-               "shapes": self.entries}
-        with atomic_write(self.path, "w") as fh:
-            json.dump(doc, fh, indent=1, sort_keys=True)
+        with file_lock(self.path.with_name(self.path.name + ".lock")):
+            merged = self._read()  # another run's records written since we started
+            for name, e in self.mine.items():
+                theirs = merged.get(name)
+                if theirs is None or (theirs.get("finished") or 0) <= (e.get("finished") or 0):
+                    merged[name] = e
+            counts = {s: sum(e.get("status") == s for e in merged.values()) for s in STATUSES}
+            doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
+                   "settings": self.settings.token(), "updated": time.time(),
+                   "counts": counts, "shapes": merged}
+            with atomic_write(self.path, "w") as fh:
+                json.dump(doc, fh, indent=1, sort_keys=True)
         # a huge manifest (1e5 shapes ≈ 30 MB) must not eat the driver's time: ≤ 10% of it
         spent = time.monotonic() - now
         self.interval = max(self.interval, 10 * spent)
@@ -404,7 +438,13 @@ def connect(client: Any = "local", n_workers: int | None = None) -> Iterator[Any
     if isinstance(client, str):
         from distributed import Client
 
-        with Client(client) as c:
+        try:  # within distributed.comm.timeouts.connect (default 30 s)
+            c = Client(client)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ConfigError(f"scheduler {client}: unreachable "
+                              f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+                              ) from None
+        with c:
             yield c
         return
     yield client
@@ -432,14 +472,22 @@ def _names(items: Sequence[str | os.PathLike | Mesh]) -> list[tuple[str, str | M
     return out
 
 
-def _file_stat(item: str | Mesh) -> dict[str, int] | None:
+def _file_stat(item: str | Mesh) -> dict[str, Any] | None:
+    """Size, mtime and SHA-256 of a mesh file (None for a Mesh or an unreadable path).
+
+    The hash catches an edit in place that keeps size and mtime (about 1 ms per MB).
+    """
     if isinstance(item, Mesh):
         return None
     try:
-        st = os.stat(item)
+        h = hashlib.sha256()
+        with open(item, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
     except OSError:
         return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": h.hexdigest()}
 
 
 def precompute_collection(
@@ -455,6 +503,8 @@ def precompute_collection(
     on_result: Callable[[ShapeRecord], None] | None = None,
     max_in_flight: int | None = None,
     manifest_interval: float = 5.0,
+    jobs: int = 1,
+    verify: str = "full",
 ) -> CollectionReport:
     """Spectral bases of every shape of a collection, in a cache, over Dask or in-process.
 
@@ -477,6 +527,13 @@ def precompute_collection(
     max_in_flight : shapes scheduled at once (default 2 × worker threads + 1); bounds the
         memory held by prepared matrices and eigenvectors in flight
     manifest_interval : minimum seconds between manifest rewrites (always written at the end)
+    jobs : with ``client="serial"``, worker processes for the operators of one shape
+        (:func:`~torch_awft.geometry.eigen.eigenpairs_many`; 1 = the Dask tasks' code path)
+    verify : how a shape the manifest lists as done is re-checked before it is reported
+        ``cached``: ``"full"`` (default) reads and validates its cache entry as any load does
+        (≈ 0.1–0.3 s per FAUST shape, on this process); ``"structure"`` only
+        :meth:`BasesCache.probe` (≈ 1 ms: catches a missing, truncated or foreign file, values
+        are checked when the entry is read)
 
     Returns
     -------
@@ -500,7 +557,9 @@ def precompute_collection(
         manifest_path = None
     else:
         manifest_path = Path(manifest)
-    book = _Manifest(manifest_path, settings, manifest_interval)
+    if verify not in ("full", "structure"):
+        raise ConfigError(f"verify must be 'full' or 'structure', got {verify!r}")
+    book = _Manifest(manifest_path, settings, manifest_interval, verify)
     named = _names(list(items))
     records: dict[str, ShapeRecord] = {}
     t_start = time.perf_counter()
@@ -527,7 +586,7 @@ def precompute_collection(
         if on_result is not None:
             on_result(record)
 
-    todo: list[tuple[str, str | Mesh, dict[str, int] | None]] = []
+    todo: list[tuple[str, str | Mesh, dict[str, Any] | None]] = []
     for name, payload in named:
         stat = _file_stat(payload)
         key = (cache_key(payload.vertices, payload.faces, settings.key_params())
@@ -546,7 +605,7 @@ def precompute_collection(
         n_threads = 1 if dask_client is None else max(1, sum(dask_client.nthreads().values()))
         try:
             if todo and dask_client is None:
-                _run_serial(todo, settings, finish)
+                _run_serial(todo, settings, finish, jobs)
             elif todo:
                 _run_dask(dask_client, todo, settings, finish, retries,
                           max_in_flight or 2 * n_threads + 1)
@@ -561,7 +620,7 @@ def precompute_collection(
     return report
 
 
-def _record(name: str, stat: dict[str, int] | None, summary: dict[str, Any],
+def _record(name: str, stat: dict[str, Any] | None, summary: dict[str, Any],
             result: dict[str, Any] | None, wall: float) -> ShapeRecord:
     status = summary["status"] if result is None else result["status"]
     error = summary.get("error") if result is None else result.get("error")
@@ -575,18 +634,50 @@ def _record(name: str, stat: dict[str, int] | None, summary: dict[str, Any],
                        warnings=summary.get("warnings", []), seconds=seconds, file=stat)
 
 
-def _run_serial(todo, settings: _Settings, finish) -> None:
+def _shared(record: ShapeRecord, leader: str) -> ShapeRecord:
+    """``record`` of a shape whose entry ``leader``'s computation of this run wrote."""
+    record.status, record.error, record.same_as = "done", None, leader
+    record.seconds.pop("eigen", None)
+    record.seconds.pop("assemble", None)
+    return record
+
+
+def _eigen_jobs(prepared: dict[str, Any], settings: _Settings, jobs: int) -> list[dict]:
+    """The O eigen results of one shape over ``jobs`` processes (results as :func:`_eigen`)."""
+    from torch_awft.geometry.eigen import eigenpairs_many
+
+    t0 = time.perf_counter()
+    source = prepared.get("source", "<mesh>")
+    try:
+        pairs = eigenpairs_many(prepared["stiffness"], prepared["mass"], settings.k,
+                                method=settings.eigen_method, jobs=jobs, sigma=settings.sigma,
+                                sources=[f"{source} [{c.label}]" for c in settings.configs])
+    except TorchAWFTError as exc:
+        return [{"error": str(exc), "seconds": time.perf_counter() - t0}]
+    share = (time.perf_counter() - t0) / len(pairs)
+    return [{"evals": ev, "evecs": vec.astype(settings.cache_dtype, copy=False),
+             "seconds": share} for ev, vec in pairs]
+
+
+def _run_serial(todo, settings: _Settings, finish, jobs: int = 1) -> None:
     """The task functions called in this process, shape after shape (no Dask)."""
+    computed: dict[str, str] = {}  # cache key -> the shape of this run that computed it
     for name, payload, stat in todo:
         t0 = time.perf_counter()
         prepared = _prepare(payload, settings)
         summary = _summary(prepared)
         result = None
         if summary["status"] == "todo":
-            pairs = [_eigen(prepared, o, settings) for o in range(len(settings.configs))]
+            pairs = (_eigen_jobs(prepared, settings, jobs) if jobs > 1 else
+                     [_eigen(prepared, o, settings) for o in range(len(settings.configs))])
             del prepared
             result = _assemble(summary, settings, *pairs)
-        finish(_record(name, stat, summary, result, time.perf_counter() - t0))
+        record = _record(name, stat, summary, result, time.perf_counter() - t0)
+        if record.status == "cached" and record.key in computed:
+            record = _shared(record, computed[record.key])
+        elif record.status == "done":
+            computed[record.key] = name
+        finish(record)
 
 
 class _InFlight(NamedTuple):
@@ -594,7 +685,7 @@ class _InFlight(NamedTuple):
 
     stage: str  # "summary" or "assemble"
     name: str
-    stat: dict[str, int] | None
+    stat: dict[str, Any] | None
     t0: float
     summary: dict[str, Any] | None
     future: Any
@@ -622,10 +713,29 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                                       prep)
         done_keys.add(summ)
 
+    leaders: dict[str, str] = {}  # cache key -> shape whose computation is in flight
+    done_content: dict[str, str] = {}  # cache key -> shape of this run that computed it
+    outcome: dict[str, ShapeRecord] = {}  # cache key -> the leader's final record
+    followers: dict[str, list] = {}  # cache key -> identical shapes waiting for the leader
+
+    def _release(key: str) -> None:
+        """Finish the identical shapes waiting for ``key``'s leader, as it ended."""
+        lead = outcome[key]
+        for name, stat, t0, summary in followers.pop(key, []):
+            record = _record(name, stat, summary, {"status": lead.status, "error": lead.error},
+                             time.perf_counter() - t0)
+            finish(_shared(record, lead.name) if lead.status == "done" else record)
+
     def fail(name: str, stat, t0: float, exc: BaseException | None, summary=None) -> None:
         msg = f"{type(exc).__name__}: {exc}" if exc is not None else "task cancelled"
-        finish(_record(name, stat, summary or {"status": "failed"},
-                       {"status": "failed", "error": msg}, time.perf_counter() - t0))
+        record = _record(name, stat, summary or {"status": "failed"},
+                         {"status": "failed", "error": msg}, time.perf_counter() - t0)
+        finish(record)
+        key = (summary or {}).get("key")
+        if key is not None and leaders.get(key) == name:  # its followers fail with it
+            del leaders[key]
+            outcome[key] = record
+            _release(key)
 
     try:
         while queue and len(pending) < window:
@@ -640,11 +750,23 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                      summary)
             elif stage == "summary":
                 summary = fut.result()
-                if summary["status"] != "todo":
+                key = summary["key"]
+                if summary["status"] == "cached" and key in done_content:
+                    # an identical shape of this run wrote the entry after this one's check
+                    finish(_shared(_record(name, stat, summary, None,
+                                           time.perf_counter() - t0), done_content[key]))
+                elif summary["status"] != "todo":
                     finish(_record(name, stat, summary, None, time.perf_counter() - t0))
+                elif key in leaders or key in done_content:
+                    # byte-identical shapes: one computation (the first one's), every shape
+                    # served; resubmitting the eigen tasks would reuse their keys with another
+                    # prepare task as dependency (Dask: "different run_spec", KeyError)
+                    followers.setdefault(key, []).append((name, stat, t0, summary))
+                    if key in done_content:
+                        _release(key)
                 else:
-                    # operator tasks are shared by identical shapes: key on content, not name
-                    content = _token(summary["key"], tok)
+                    leaders[key] = name
+                    content = _token(key, tok)
                     pairs = [client.submit(_eigen, prep, o, settings,
                                            key=f"awft-eigen-{content}-{o}", retries=retries,
                                            priority=_PRIORITY["eigen"]) for o in range(n_ops)]
@@ -656,7 +778,13 @@ def _run_dask(client, todo, settings: _Settings, finish, retries: int, window: i
                     done_keys.add(asm)
                     del pairs, asm
             else:
-                finish(_record(name, stat, summary, fut.result(), time.perf_counter() - t0))
+                record = _record(name, stat, summary, fut.result(), time.perf_counter() - t0)
+                finish(record)
+                key = summary["key"]
+                del leaders[key]
+                done_content[key] = name
+                outcome[key] = record
+                _release(key)
             del fut, prep
             while queue and len(pending) < window:
                 launch()
