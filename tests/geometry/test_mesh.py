@@ -274,17 +274,6 @@ def case_duplicate_face_reversed(tmp, meshes):
     return (v, f), r"2 duplicate faces .*first: face 4 duplicates face 1"
 
 
-def case_nonmanifold_edge(tmp, meshes):
-    v, f = _tet()
-    # a fin: a third face on edge (0, 1)
-    v = np.concatenate([v, [[0.5, -1.0, 0.3]]])
-    f = np.concatenate([f, [[0, 1, 4]]])
-    return (write_off(tmp / "fin.off", v, f),), (
-        r"fin\.off: 1 non-manifold edge \(shared by more than 2 faces; first: edge \(0, 1\) "
-        r"in 3 faces\)"
-    )
-
-
 def case_unreferenced_vertex(tmp, meshes):
     v, f = _tet()
     v = np.insert(v, 2, [5.0, 5.0, 5.0], axis=0)
@@ -421,7 +410,6 @@ CASES = [
     case_repeated_vertex,
     case_duplicate_face,
     case_duplicate_face_reversed,
-    case_nonmanifold_edge,
     case_unreferenced_vertex,
     case_unreferenced_vertex_obj,
     case_mobius,
@@ -471,7 +459,7 @@ def test_zero_area_threshold_is_relative():
     with pytest.raises(MeshError, match="zero area"):
         load_mesh(v2, f2)
     v2[4, 2] = 1e3 * ZERO_AREA_RTOL  # above the threshold: a sliver, but not degenerate
-    with pytest.raises(MeshError, match="non-manifold edge"):  # the next check that fails
+    with pytest.warns(MeshWarning, match="non-manifold edge"):  # accepted, with a warning
         load_mesh(v2, f2)
 
 

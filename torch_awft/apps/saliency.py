@@ -1212,9 +1212,8 @@ def render_saliency(
     Path of the written file. matplotlib (Agg, no display) is imported here only.
     """
     import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from torch_awft.apps.render import draw_mesh, new_figure, panel_grid
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -1226,23 +1225,9 @@ def render_saliency(
     fs = s[f].mean(axis=1)
     fs = (fs - lo) / (hi - lo) if hi > lo else np.zeros_like(fs)
     colors = matplotlib.colormaps[cmap](fs)
-    tri = v[f]
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-    c = 0.5 * (v.max(0) + v.min(0))
-    ext = np.maximum(0.5 * (v.max(0) - v.min(0)), 1e-12 + 1e-3 * float(np.ptp(v, axis=0).max()))
-    fig = Figure(figsize=(panel_size * len(views), panel_size), dpi=dpi)
-    FigureCanvasAgg(fig)
-    for i, (elev, azim) in enumerate(views):
-        ax = fig.add_subplot(1, len(views), i + 1, projection="3d", computed_zorder=False)
-        e, a = np.radians(elev), np.radians(azim)
-        eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        shade = 0.45 + 0.55 * np.abs(nrm @ eye)  # two-sided Lambert light from the viewer
-        fc = colors.copy()
-        fc[:, :3] *= shade[:, None]
-        ax.add_collection3d(
-            Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0, zorder=1)
-        )
+    fig = new_figure(panel_size * len(views), panel_size, dpi)
+    for ax, (elev, azim) in zip(panel_grid(fig, 1, len(views)), views, strict=True):
+        draw_mesh(ax, v, f, colors, elev=elev, azim=azim)
         if gt_points is not None:
             g = np.atleast_1d(np.asarray(gt_points, dtype=np.int64))
             ax.scatter(
@@ -1259,18 +1244,12 @@ def render_saliency(
             ax.scatter(
                 *v[p].T, c="red", s=14, depthshade=False, edgecolors="k", linewidths=0.3, zorder=4
             )
-        for setlim, ci, ei in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c, ext, strict=True):
-            setlim(ci - ei, ci + ei)
-        ax.set_box_aspect(tuple(ext), zoom=1.0)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
     if title:
         fig.suptitle(title, fontsize=9)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92 if title else 1, wspace=0)
-    out = Path(path)
-    with atomic_write(out) as fh:
-        fig.savefig(fh, format="png")
-    return out
+    from torch_awft.apps.render import save_figure
+
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------

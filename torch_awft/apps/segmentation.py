@@ -1159,10 +1159,9 @@ def render_segmentation(
     Path of the written file.
     """
     import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from torch_awft.apps.render import draw_mesh, new_figure, save_figure
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -1175,32 +1174,12 @@ def render_segmentation(
         colors = np.asarray(cm(ids % cm.N))
     else:
         colors = np.asarray(cm(ids / max(int(ids.max()), 1)))
-    tri = v[f]
-    if shade:
-        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-        e, a = np.radians(elev), np.radians(azim)
-        light = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        lam = 0.45 + 0.55 * np.abs(nrm @ light)
-        colors[:, :3] *= lam[:, None]
-    fig = Figure(figsize=(size, size), dpi=dpi)  # no pyplot: no global backend state
-    FigureCanvasAgg(fig)
+    fig = new_figure(size, size, dpi)
     ax = fig.add_subplot(projection="3d")
-    ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolors="none"))
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    ext = np.maximum(hi - lo, 1e-9 * max(float((hi - lo).max()), 1e-300))
-    ax.set_xlim(lo[0], lo[0] + ext[0])
-    ax.set_ylim(lo[1], lo[1] + ext[1])
-    ax.set_zlim(lo[2], lo[2] + ext[2])
-    ax.set_box_aspect(ext)
-    ax.view_init(elev=elev, azim=azim)
-    ax.set_axis_off()
+    draw_mesh(ax, v, f, colors, elev=elev, azim=azim, shade=shade)
     if title:
         ax.set_title(title)
-    out = Path(path)
-    with atomic_write(out) as fh:
-        fig.savefig(fh, bbox_inches="tight", format="png")
-    return out
+    return save_figure(fig, path, tight=True)
 
 
 # --------------------------------------------------------------------------------------------

@@ -30,6 +30,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from torch_awft.geometry.mesh import manifold_cut
 from torch_awft.geometry.normals import peyre_normals
 
 __all__ = ["PrincipalCurvature", "principal_curvature", "vertex_adjacency"]
@@ -173,19 +174,40 @@ def principal_curvature(
     mode : {"reference", "robust"}
         See the module docstring.
 
+    On a mesh with non-manifold edges or vertices the estimate runs on
+    :func:`~torch_awft.geometry.mesh.manifold_cut` (each manifold sheet separately, dihedral
+    angles only between faces of one sheet) and each original vertex takes the values of its
+    largest sheet; manifold meshes are computed exactly as before.
+
     Returns
     -------
     PrincipalCurvature
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
+    if mode not in ("reference", "robust"):
+        raise ValueError(f"mode must be 'reference' or 'robust', got {mode!r}")
+    cut = manifold_cut(vertices, faces)
+    if not cut.identity:
+        # non-manifold edges / vertices: each manifold sheet on its own, then one value per
+        # original vertex from its largest sheet (mesh.ManifoldCut)
+        c = _principal_curvature(vertices[cut.parent], cut.faces, smoothing, mode)
+        r = cut.representative
+        return PrincipalCurvature(**{k: getattr(c, k)[r] for k in _PER_VERTEX})
+    return _principal_curvature(vertices, faces, smoothing, mode)
+
+
+_PER_VERTEX = ("kmin", "kmax", "umin", "umax", "normal", "tensor", "tensor_unsmoothed",
+               "eigenvalues", "swapped")
+
+
+def _principal_curvature(vertices: NDArray, faces: NDArray, smoothing: int,
+                         mode: CurvatureMode) -> PrincipalCurvature:
     n = vertices.shape[0]
     if mode == "reference":
         i, j, f1, f2 = _edges_reference(faces, n)
-    elif mode == "robust":
-        i, j, f1, f2 = _edges_robust(faces, n)
     else:
-        raise ValueError(f"mode must be 'reference' or 'robust', got {mode!r}")
+        i, j, f1, f2 = _edges_robust(faces, n)
 
     vnormal, fnormal = peyre_normals(vertices, faces)
 

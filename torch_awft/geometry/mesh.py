@@ -25,15 +25,20 @@ Errors (:class:`MeshError`): unreadable or missing file; non-triangle faces; wro
 shapes; an empty mesh or fewer than :data:`MIN_VERTICES` vertices; non-finite coordinates;
 non-integer, negative or too large face indices; faces that repeat a vertex; zero-area faces
 (see :data:`ZERO_AREA_RTOL`); duplicate faces (the same vertex set in any order); vertices used
-by no face; non-manifold edges (shared by more than two faces); a non-orientable surface.
+by no face; a non-orientable surface.
 With ``repair=True`` the degenerate (repeated-vertex or zero-area) and duplicate faces are
 removed (the first of a set of duplicates is kept), then every vertex that no face uses, and
 the mesh is re-indexed; :attr:`Mesh.vertex_map` and :attr:`Mesh.face_map` give the original
 ids.
 
 Warnings (:class:`MeshWarning`, also listed in :attr:`MeshReport.warnings`): several connected
-components, boundary edges, non-manifold vertices (several fans meeting at one vertex),
-inconsistent orientation (repaired).
+components, boundary edges, non-manifold edges (shared by more than two faces), non-manifold
+vertices (several fans meeting at one vertex), inconsistent orientation (repaired).
+
+Non-manifold meshes (as SCAPE_a and SHREC'19 ship them) are accepted: per-face operators
+(Laplacians, mass, gradients) are defined on them as they are; the stages that need a manifold
+neighbourhood (the curvature tensor) run on :func:`manifold_cut` and give one value per
+**original** vertex, so vertex ids (ground truth) stay valid.
 """
 
 from __future__ import annotations
@@ -57,10 +62,12 @@ from torch_awft.geometry.normals import peyre_normals
 __all__ = [
     "MIN_VERTICES",
     "ZERO_AREA_RTOL",
+    "ManifoldCut",
     "Mesh",
     "MeshReport",
     "MeshWarning",
     "load_mesh",
+    "manifold_cut",
     "orient_faces",
     "validate_mesh",
 ]
@@ -81,7 +88,8 @@ _ARRAY_SOURCE = "<array>"
 
 
 class MeshWarning(UserWarning):
-    """A recoverable mesh issue: components, boundary, non-manifold vertices, orientation."""
+    """A recoverable mesh issue: components, boundary, non-manifold edges or vertices,
+    orientation."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,6 +120,8 @@ class MeshReport:
     removed_duplicate_faces: int = 0
     removed_unreferenced_vertices: int = 0
     warnings: tuple[str, ...] = ()
+    #: edges shared by more than two faces (accepted with a warning; see :func:`manifold_cut`)
+    n_nonmanifold_edges: int = 0
 
     @property
     def orientation_consistent(self) -> bool:
@@ -141,7 +151,8 @@ class MeshReport:
             f"Euler characteristic: {self.euler_characteristic}",
             f"  connected components: {self.n_components}",
             f"  boundary edges: {self.n_boundary_edges}",
-            f"  non-manifold vertices: {self.n_nonmanifold_vertices}",
+            f"  non-manifold vertices: {self.n_nonmanifold_vertices}, "
+            f"non-manifold edges: {self.n_nonmanifold_edges}",
             f"  orientation: {orient}",
             f"  removed: {self.removed_degenerate_faces} degenerate faces, "
             f"{self.removed_duplicate_faces} duplicate faces, "
@@ -295,8 +306,10 @@ def _topology(faces: NDArray[np.int64], n_vertices: int) -> _Topology:
     n = np.int64(n_vertices)
     ukey, edge_of, edge_count = np.unique(lo * n + hi, return_inverse=True, return_counts=True)
     edge_of = edge_of.reshape(-1)
-    # directed half-edges occurring twice or more (spec §3 detection)
-    _, dcount = np.unique(tail * n + head, return_counts=True)
+    # directed half-edges occurring twice or more (spec §3 detection); a non-manifold edge
+    # carries no orientation constraint (its faces are not paired), so it is left out
+    on_manifold_edge = edge_count[edge_of] <= 2
+    _, dcount = np.unique((tail * n + head)[on_manifold_edge], return_counts=True)
     n_dup = int(np.count_nonzero(dcount > 1))
     # the two half-edges of every edge shared by exactly two faces
     order = np.argsort(edge_of, kind="stable")
@@ -327,11 +340,13 @@ def _n_vertex_components(faces: NDArray[np.int64], n_vertices: int) -> int:
     return int(n_comp)
 
 
-def _nonmanifold_vertices(topo: _Topology, n_vertices: int, nf: int) -> NDArray[np.int64]:
-    """Vertices where two or more face fans meet (bow-ties, touching cones), sorted.
+def _corner_fans(topo: _Topology, nf: int) -> NDArray[np.int64]:
+    """``(3F,) int64``: a fan label per corner (corner c = k·F + f is vertex ``faces[f, k]``).
 
-    Corners of one vertex are joined across every interior edge containing it; a manifold
-    vertex has all its corners in one group.
+    Corners of one vertex are joined across every interior edge (shared by exactly two faces)
+    containing it, so each label is one manifold fan: a manifold vertex has all its corners in
+    one group, a bow-tie vertex or the endpoint of a non-manifold edge (more than two faces)
+    has several.
     """
     h1, h2 = topo.pair_h1, topo.pair_h2
     head_corner1 = (h1 + nf) % (3 * nf)
@@ -345,10 +360,92 @@ def _nonmanifold_vertices(topo: _Topology, n_vertices: int, nf: int) -> NDArray[
     nc = 3 * nf
     g = sp.coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(nc, nc))
     _, label = connected_components(g.tocsr(), directed=False)
-    corner_vertex = topo.tail  # corner c = k·F + f is the tail of half-edge c
-    pairs = np.unique(corner_vertex * np.int64(nc) + label)
+    return label.astype(np.int64)
+
+
+def _nonmanifold_vertices(topo: _Topology, n_vertices: int, nf: int) -> NDArray[np.int64]:
+    """Vertices where two or more face fans meet (bow-ties, touching cones, the ends of a
+    non-manifold edge), sorted."""
+    label = _corner_fans(topo, nf)
+    nc = np.int64(3 * nf)
+    pairs = np.unique(topo.tail * nc + label)  # corner c is the tail of half-edge c
     fans = np.bincount(pairs // nc, minlength=n_vertices)
     return np.flatnonzero(fans > 1)
+
+
+@dataclass(frozen=True)
+class ManifoldCut:
+    """A mesh cut along its non-manifold edges and vertices (:func:`manifold_cut`).
+
+    Every vertex is split into one copy per manifold fan, so each non-manifold edge becomes
+    separate sheets and each bow-tie vertex separate cones; faces keep their ids and order.
+    Stages that need a manifold neighbourhood (the curvature tensor's dihedral angles, its
+    1-ring smoothing) run on the cut and read their results back per **original** vertex
+    through :attr:`representative`; per-face operators (Laplacians, mass) need no cut.
+
+    Attributes
+    ----------
+    faces : (F, 3) int64
+        The faces on the cut vertices (``faces`` itself when nothing is cut).
+    parent : (N_cut,) int64
+        Original vertex of each cut vertex (``arange(N)`` when nothing is cut).
+    representative : (N,) int64
+        For each original vertex the copy on its largest-area fan (lowest fan on ties): the
+        copy whose values stand for the vertex.
+    n_nonmanifold_edges, n_nonmanifold_vertices : int
+        What was cut.
+    """
+
+    faces: NDArray[np.int64]
+    parent: NDArray[np.int64]
+    representative: NDArray[np.int64]
+    n_nonmanifold_edges: int
+    n_nonmanifold_vertices: int
+
+    @property
+    def identity(self) -> bool:
+        """True when the mesh is manifold and nothing was cut."""
+        return self.parent.size == self.representative.size
+
+
+def manifold_cut(vertices: NDArray, faces: NDArray) -> ManifoldCut:
+    """Split the vertices of a mesh by manifold fans (see :class:`ManifoldCut`), vectorised.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64 (only the count and the fan areas are used)
+    faces : (F, 3) int64, 0-based
+
+    Returns
+    -------
+    ManifoldCut
+        Identity (``faces`` unchanged, ``parent = representative = arange(N)``) for an edge-
+        and vertex-manifold mesh, so clean meshes go through the stages bit for bit as before.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    n, nf = vertices.shape[0], faces.shape[0]
+    topo = _topology(faces, n)
+    label = _corner_fans(topo, nf)
+    nc = np.int64(3 * nf)
+    key = topo.tail * nc + label  # (vertex, fan) of every corner
+    ukey, corner_new = np.unique(key, return_inverse=True)
+    parent = ukey // nc
+    n_bad_edges = int(np.count_nonzero(topo.edge_count > 2))
+    n_fans = np.bincount(parent, minlength=n)
+    if parent.size == n:
+        ident = np.arange(n, dtype=np.int64)
+        return ManifoldCut(faces, ident, ident, n_bad_edges, 0)
+    cut_faces = corner_new.reshape(-1).reshape(3, nf).T.astype(np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                                         vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
+    fan_area = np.bincount(cut_faces.reshape(-1), weights=np.repeat(area, 3),
+                           minlength=parent.size)
+    order = np.lexsort((np.arange(parent.size), -fan_area, parent))
+    first = np.flatnonzero(np.r_[True, parent[order][1:] != parent[order][:-1]])
+    representative = order[first].astype(np.int64)
+    return ManifoldCut(cut_faces, parent.astype(np.int64), representative, n_bad_edges,
+                       int(np.count_nonzero(n_fans > 1)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -442,7 +539,8 @@ def orient_faces(
     Parameters
     ----------
     vertices : (N, 3) float64
-    faces : (F, 3) int64, 0-based; edge-manifold (no edge in more than two faces)
+    faces : (F, 3) int64, 0-based; faces on a non-manifold edge (more than two faces) are not
+        paired across it
     source : str
         Name used in error messages.
 
@@ -456,12 +554,11 @@ def orient_faces(
     Raises
     ------
     MeshError
-        Non-manifold edges, or a non-orientable surface.
+        A non-orientable surface.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     topo = _topology(faces, vertices.shape[0])
-    _check_manifold_edges(topo, source)
     if topo.n_duplicated_half_edges == 0:
         return faces.copy(), False
     return _flip(faces, _orientation_flips(vertices, faces, topo, source)), True
@@ -554,17 +651,6 @@ def _degenerate(
     return repeated, zero
 
 
-def _check_manifold_edges(topo: _Topology, source: str) -> None:
-    bad = np.flatnonzero(topo.edge_count > 2)
-    if bad.size:
-        e = int(bad[0])
-        raise MeshError(
-            f"{source}: {_plural(bad.size, 'non-manifold edge', 'non-manifold edges')} "
-            f"(shared by more than 2 faces; first: edge ({int(topo.edge_lo[e])}, "
-            f"{int(topo.edge_hi[e])}) in {int(topo.edge_count[e])} faces)"
-        )
-
-
 _REPAIR_HINT = "; pass repair=True to remove them"
 
 
@@ -645,7 +731,7 @@ def _analyse(
     """Topological checks on prepared arrays: report, oriented faces, reoriented flag."""
     nf = f.shape[0]
     topo = _topology(f, v.shape[0])
-    _check_manifold_edges(topo, source)
+    bad_edges = np.flatnonzero(topo.edge_count > 2)
     if topo.n_duplicated_half_edges:
         flips = _orientation_flips(v, f, topo, source)
         faces_oriented, reoriented = _flip(f, flips), True
@@ -664,6 +750,14 @@ def _analyse(
         msgs.append(
             f"{source}: mesh is not closed: {edges} (the authors' curvature code mispairs "
             f"edges at a boundary, spec §3)"
+        )
+    if bad_edges.size:
+        e = int(bad_edges[0])
+        msgs.append(
+            f"{source}: {_plural(bad_edges.size, 'non-manifold edge', 'non-manifold edges')} "
+            f"(shared by more than 2 faces; first: edge ({int(topo.edge_lo[e])}, "
+            f"{int(topo.edge_hi[e])}) in {int(topo.edge_count[e])} faces): curvature is "
+            f"computed on each manifold sheet separately (see manifold_cut)"
         )
     if nonmanifold.size:
         verts = _plural(nonmanifold.size, "non-manifold vertex", "non-manifold vertices")
@@ -685,6 +779,7 @@ def _analyse(
         n_boundary_edges=n_boundary,
         n_components=n_comp,
         n_nonmanifold_vertices=int(nonmanifold.size),
+        n_nonmanifold_edges=int(bad_edges.size),
         n_duplicated_half_edges=topo.n_duplicated_half_edges,
         n_flipped_faces=int(flips.sum()),
         removed_degenerate_faces=removed["degenerate"],
