@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from torch_awft.errors import ConfigError
 from torch_awft.nn.descriptors import compute_descriptor
 
 __all__ = ["BASE_METHODS", "PIPELINES", "describe_samples", "evaluation_pairs", "method_preset",
@@ -66,14 +67,14 @@ def parse_pipelines(pipeline: str | Sequence[str]) -> list[str]:
             continue
         base = p.split(":", 1)[0]
         if base not in PIPELINES:
-            raise ValueError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-1])} "
+            raise ConfigError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-1])} "
                              "or learned-fmap:CHECKPOINT")
         if base == "learned-fmap" and ":" not in p:
-            raise ValueError("pipeline learned-fmap needs a checkpoint: learned-fmap:PATH")
+            raise ConfigError("pipeline learned-fmap needs a checkpoint: learned-fmap:PATH")
         if p not in out:
             out.append(p)
     if not out:
-        raise ValueError("no pipeline given")
+        raise ConfigError("no pipeline given")
     return out
 
 
@@ -81,7 +82,7 @@ def method_preset(method: str) -> str:
     """The descriptor preset behind a method name (``awft+head:...`` uses ``awft``'s)."""
     base = method.split("+", 1)[0]
     if base not in BASE_METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {sorted(BASE_METHODS)} "
+        raise ConfigError(f"unknown method {method!r}; choose from {sorted(BASE_METHODS)} "
                          "or 'awft+head:CHECKPOINT'")
     return BASE_METHODS[base]
 
@@ -133,18 +134,31 @@ def _load_head(path: str):
 
     from torch_awft.nn.heads import DescriptorHead
 
-    state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not Path(path).is_file():
+        raise ConfigError(f"{path}: head checkpoint not found")
+    try:
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types on a file that is not a checkpoint
+        raise ConfigError(f"{path}: cannot read head checkpoint ({type(exc).__name__})") \
+            from None
+    if not isinstance(state, dict) or "head_config" not in state:
+        raise ConfigError(f"{path}: not a descriptor-head checkpoint (no head_config)")
     if state.get("model", "head") != "head":
-        raise ValueError(f"{path}: a {state['model']!r} checkpoint; 'awft+head:' needs a head "
-                         "trained on untrained AWFT descriptors (model: head)")
+        raise ConfigError(f"{path}: a {state['model']!r} checkpoint; 'awft+head:' needs a head "
+                          "trained on untrained AWFT descriptors (model: head)")
     head = DescriptorHead(**state["head_config"])
     head.load_state_dict(state["head_state"])
+    head.checkpoint = str(path)
     return head.eval()
 
 
 def _apply_head(head, desc: np.ndarray) -> np.ndarray:
     import torch
 
+    if desc.shape[1] != head.in_channels:
+        raise ConfigError(f"{getattr(head, 'checkpoint', 'head')}: the head takes "
+                          f"{head.in_channels} channels, the 'awft' descriptor has "
+                          f"{desc.shape[1]} (a checkpoint for another input)")
     with torch.no_grad():
         x = torch.as_tensor(desc, dtype=next(head.parameters()).dtype)
         return head(x).to(torch.float64).numpy()
@@ -158,12 +172,15 @@ def evaluation_pairs(
     geodesic_cache: Any = None,
     normaliser: str = "sqrt_area",
     queries: np.ndarray | None = None,
+    pair_fn: Any = None,
 ) -> list[Any]:
     """:class:`~torch_awft.eval.report.Pair` objects for ``(i, j)`` positions in ``samples``.
 
     Ground truth comes from the samples' correspondence rows (``vts``; identity for FAUST
-    registrations and synthetic shapes), the mirrored ground truth from ``vts_sym``.  Pairs
-    are sorted by target so that each target's geodesic solver (and its rows) is built once.
+    registrations and synthetic shapes), the mirrored ground truth from ``vts_sym``, or from
+    ``pair_fn(x, y) -> ShapePair`` when given (:meth:`MeshFolder.sample_pair
+    <torch_awft.data.folder.MeshFolder.sample_pair>`: per-pair maps).  Pairs are sorted by
+    target so that each target's geodesic solver (and its rows) is built once.
     """
     from torch_awft.data.base import make_pair
     from torch_awft.eval.geodesics import GeodesicSolver
@@ -173,7 +190,7 @@ def evaluation_pairs(
     solvers: dict[int, Any] = {}
     for i, j in sorted(index_pairs, key=lambda p: (p[1], p[0])):
         x, y = samples[i], samples[j]
-        sp = make_pair(x, y)
+        sp = (pair_fn or make_pair)(x, y)
         if j not in solvers:
             solvers.clear()  # keep one target's rows in memory at a time
             solvers[j] = GeodesicSolver(y.mesh.vertices, y.mesh.faces, method=geodesic_method,
@@ -200,11 +217,13 @@ def _pair(x, y, q, t, ts, solver, z, kind, groups):
 
 
 def make_dataset(name: str, *, root: Any = None, split: str = "test", cache: Any = None,
-                 seed: int = 1):
+                 seed: int = 1, repair: bool = False, gt: Any = None, gt_sym: Any = None):
     """A dataset by name: ``faust`` (registrations), ``faust_r``, ``synthetic``, or a folder.
 
     ``synthetic`` ignores ``split`` and uses ``seed`` (the demo trains on seed 0 and
-    evaluates on seed 1: other subjects and poses).
+    evaluates on seed 1: other subjects and poses).  A folder is a
+    :class:`~torch_awft.data.folder.MeshFolder` (``repair``, per-pair ground truth in ``gt``
+    and ``gt_sym``).
     """
     from torch_awft import data
 
@@ -215,8 +234,8 @@ def make_dataset(name: str, *, root: Any = None, split: str = "test", cache: Any
     if name == "synthetic":
         return data.SyntheticHumans(seed=seed, cache=cache)
     if Path(name).is_dir():
-        return data.MeshFolder(name, cache=cache)
-    raise ValueError(f"unknown dataset {name!r}: faust, faust_r, synthetic or a folder")
+        return data.MeshFolder(name, cache=cache, repair=repair, gt=gt, gt_sym=gt_sym)
+    raise ConfigError(f"unknown dataset {name!r}: faust, faust_r, synthetic or a folder")
 
 
 def run_evaluation(
@@ -278,7 +297,8 @@ def run_evaluation(
     t1 = time.perf_counter()
     seq = [samples[i] if i in samples else None for i in range(max(used) + 1)]
     pairs = evaluation_pairs(seq, index_pairs, geodesic_method=geodesic_method,
-                             geodesic_cache=geodesic_cache)
+                             geodesic_cache=geodesic_cache,
+                             pair_fn=getattr(dataset, "sample_pair", None))
     records = []
     timing: dict[str, Any] = {"describe_s": round(t1 - t0, 2)}
     if "nn" in pipes:
@@ -338,19 +358,24 @@ def _load_fmap_model(path: str):
     try:
         from torch_awft.nn.fmap_net import load_fmap_checkpoint
     except ImportError as exc:
-        raise ValueError("pipeline learned-fmap needs torch_awft.nn.fmap_net (the learned "
+        raise ConfigError("pipeline learned-fmap needs torch_awft.nn.fmap_net (the learned "
                          f"functional-map network), which is not available: {exc}") from exc
     if not Path(path).is_file():
-        raise ValueError(f"learned-fmap: checkpoint {path} not found")
+        raise ConfigError(f"learned-fmap: checkpoint {path} not found")
     model = load_fmap_checkpoint(path)
     if getattr(model, "method", None) not in BASE_METHODS:
-        raise ValueError(f"{path}: the checkpoint's descriptor method "
+        raise ConfigError(f"{path}: the checkpoint's descriptor method "
                          f"{getattr(model, 'method', None)!r} is not one of {sorted(BASE_METHODS)}")
     return model
 
 
-def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
+def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, fmaps_out=None):
     """``({label: callable(Pair) -> (n_x,) map}, {label: [seconds]})`` for the map pipelines.
+
+    ``descriptors``, ``bases`` and ``meshes`` (keyed by shape name) are read when a pair is
+    mapped, so a caller may add shapes after this call (:class:`torch_awft.apps.match.Matcher`
+    does).  With a dict ``fmaps_out`` the functional map ``C_yx`` of every axiomatic pair is
+    kept there under ``(label, pair.x, pair.y)``.
 
     Per-shape spectral quantities (projected descriptors, commutativity and orientation
     operators) are computed once per (descriptor, shape) and reused by every pair and every
@@ -369,7 +394,7 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
         if key not in shapes:
             b = bases[name]
             if b.k < kmax:
-                raise ValueError(f"{name}: {b.k} eigenpairs, the fmap pipeline needs {kmax}")
+                raise ConfigError(f"{name}: {b.k} eigenpairs, the fmap pipeline needs {kmax}")
             m = meshes[name]
             shapes[key] = fmaps.spectral_shape(
                 descriptors[desc_name][name], b.evecs[0][:, :kmax], b.evals[0][:kmax], b.mass,
@@ -427,11 +452,15 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
             if desc_name.split("[", 1)[0] not in method_labels:
                 continue
 
-            def fmap_fn(pair, desc_name=desc_name, weights=weights, zoom=zoom):
-                return fmaps.match_shapes(
+            def fmap_fn(pair, desc_name=desc_name, weights=weights, zoom=zoom,
+                        label=f"{desc_name}+{pipe}"):
+                p2p, c_yx = fmaps.match_shapes(
                     shape(desc_name, pair.x), shape(desc_name, pair.y),
                     weights=weights, zoomout_to=zoom, zoomout_step=settings.zoomout_step,
-                    method=settings.method)
+                    method=settings.method, return_fmap=True)
+                if fmaps_out is not None:
+                    fmaps_out[(label, pair.x, pair.y)] = c_yx
+                return p2p
 
             timed(f"{desc_name}+{pipe}", fmap_fn)
     return maps, clocks

@@ -70,7 +70,7 @@ from torch_awft._atomic import atomic_write
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
-from torch_awft.geometry.mesh import Mesh, load_mesh
+from torch_awft.geometry.mesh import REPAIR_HELP, Mesh, load_mesh
 
 __all__ = [
     "BASELINES",
@@ -1267,6 +1267,7 @@ def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for the eigensolves")
     p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"])
+    p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
     p.add_argument("--reading", default="support", choices=["support", "argmax"])
     p.add_argument("--final-threshold", type=float, default=0.1)
     p.add_argument("--out", "--output", "-o", dest="output", default=".",
@@ -1283,7 +1284,7 @@ def cli_command(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for path in args.meshes:
         t = time.perf_counter()
-        m = load_mesh(path)
+        m = load_mesh(path, repair=getattr(args, "repair", False))
         if args.method in METHODS:
             res = detect_salient_points(
                 m,

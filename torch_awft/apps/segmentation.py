@@ -1210,6 +1210,9 @@ def add_segment_arguments(p: Any) -> None:
     p.add_argument("--connectivity", default="keep", choices=list(CONNECTIVITIES))
     p.add_argument("--out", default=".", help="output folder (default: current folder)")
     p.add_argument("--png", action="store_true", help="also write <stem>.png")
+    from torch_awft.geometry.mesh import REPAIR_HELP
+
+    p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
     p.add_argument("--eval", nargs="+", metavar="SEG",
                    help="human .seg files to score against (one mesh only)")
 
@@ -1243,7 +1246,7 @@ def run_segment(args: Any) -> int:
     failed = 0
     for path in args.meshes:
         try:
-            mesh = load_mesh(path)
+            mesh = load_mesh(path, repair=getattr(args, "repair", False))
             humans = [read_seg(s, mesh.n_faces) for s in (args.eval or [])]
             k = args.segments if args.segments is not None else target_n_segments(humans)
             res = segment_mesh(

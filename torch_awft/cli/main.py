@@ -29,7 +29,23 @@ def _add_precompute_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", type=int, help="eigenpairs per operator (overrides the config)")
     p.add_argument("--frames", choices=["aligned", "reference"], help="frame mode override")
     p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"])
+    _add_repair_arg(p)
     _add_scheduler_args(p)
+
+
+def _add_repair_arg(p: argparse.ArgumentParser) -> None:
+    from torch_awft.geometry.mesh import REPAIR_HELP
+
+    p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
+
+
+def _meshes_for(args: argparse.Namespace, paths: list[str]) -> list:
+    """The paths, or with ``--repair`` the repaired meshes (workers cannot repair a path)."""
+    if not getattr(args, "repair", False):
+        return paths
+    from torch_awft.geometry.mesh import load_mesh
+
+    return [load_mesh(p, repair=True) for p in paths]
 
 
 SCHEDULER_HELP = (
@@ -151,7 +167,8 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
         with connect(mode, args.workers) as client:
             given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-            report = _collection(args, args.meshes, cfg, cache, client, given)
+            report = _collection(args, _meshes_for(args, args.meshes), cfg, cache, client,
+                                 given)
         if not args.quiet:
             print(f"{report.summary()}; manifest {report.manifest}")
         if report.failed:
@@ -160,7 +177,10 @@ def cmd_precompute(args: argparse.Namespace) -> int:
         return 1 if report.failed else 0
 
     def work(path: str) -> str:
-        bases = precompute(path, config=cfg, cache=cache, jobs=args.jobs)
+        from torch_awft.geometry.mesh import load_mesh
+
+        bases = precompute(load_mesh(path, repair=args.repair), config=cfg, cache=cache,
+                           jobs=args.jobs)
         status = "cached" if "cache_path" in bases.meta else "computed"
         return (f"{status}, {bases.n_operators} operators x K={bases.k}, "
                 f"N={bases.n_vertices}")
@@ -169,7 +189,7 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
 
 def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int = 1,
-                 single_thread: bool = False) -> str:
+                 single_thread: bool = False, repair: bool = False) -> str:
     """Descriptor of one mesh written as ``OUT/<stem>.npy`` ``(N, C)`` and ``.json`` (atomic).
 
     A Dask task when ``describe`` runs with a scheduler (then on one torch thread).
@@ -186,8 +206,8 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
         import torch
 
         torch.set_num_threads(1)
-    desc, names = compute_descriptor(load_mesh(path), preset, frames=frames, cache=cache,
-                                     jobs=jobs)
+    desc, names = compute_descriptor(load_mesh(path, repair=repair), preset, frames=frames,
+                                     cache=cache, jobs=jobs)
     stem = Path(out) / Path(path).stem
     with atomic_write(f"{stem}.npy") as fh:
         np.save(fh, desc)
@@ -209,7 +229,8 @@ def cmd_describe(args: argparse.Namespace) -> int:
         return _describe_distributed(args, mode)
 
     def work(path: str) -> str:
-        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs)
+        return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
+                            repair=args.repair)
 
     return _each_mesh(args, "describe", work)
 
@@ -237,7 +258,8 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
     failed = 0
     try:
         given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-        report = _collection(args, args.meshes, cfg, cache, client, given, label="describe")
+        report = _collection(args, _meshes_for(args, args.meshes), cfg, cache, client, given,
+                             label="describe")
         failed = len(report.failed)
         # absolute paths: the workers need not share this process's working directory
         ok = [r.name for r in report.records if r.status != "failed"]
@@ -245,7 +267,8 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
         root = str(cache.root.absolute())
         run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
         futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1, True,
-                                 key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
+                                 args.repair, key=f"awft-describe-{run}-{i}-{Path(m).name}",
+                                 retries=2):
                    given.get(m, m) for i, m in enumerate(ok)}
         from distributed import as_completed
 
@@ -275,8 +298,16 @@ def _describe_distributed(args: argparse.Namespace, mode: str) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from torch_awft.apps.correspondence import make_dataset, run_evaluation
 
-    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
-    pairs = ds.pairs(args.protocol)
+    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache,
+                      repair=args.repair, gt=args.gt, gt_sym=args.gt_sym)
+    if args.pairs:
+        if not hasattr(ds, "read_pairs"):
+            from torch_awft.errors import ConfigError
+
+            raise ConfigError(f"--pairs needs --dataset FOLDER, not {args.dataset!r}")
+        pairs = ds.read_pairs(args.pairs)
+    else:
+        pairs = ds.pairs(args.protocol)
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -409,6 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes per shape with --scheduler none (default 1)")
     p.add_argument("--out", required=True, help="output folder")
+    _add_repair_arg(p)
     _add_scheduler_args(p)
     p.set_defaults(func=cmd_describe)
 
@@ -425,6 +457,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"])
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
+    p.add_argument("--pairs", help="with --dataset FOLDER: text file of pairs 'A B' per line "
+                                   "(shape names) instead of --protocol")
+    p.add_argument("--gt", help="with --dataset FOLDER: folder of per-pair ground truth "
+                                "A_B.txt (1-based; default FOLDER/gt)")
+    p.add_argument("--gt-sym", help="folder of the mirrored per-pair ground truth A_B.txt")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "
                         "fmap+orient+zoomout, learned-fmap:CKPT; non-nn rows are "
@@ -433,8 +470,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
     p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
     p.add_argument("--out", required=True, help="report folder")
+    _add_repair_arg(p)
     _add_scheduler_args(p)
     p.set_defaults(func=cmd_evaluate)
+
+    from torch_awft.cli.match import add_match_arguments, cmd_match
+
+    p = sub.add_parser("match", help="the vertex map between two meshes (or --pairs FILE): "
+                                     ".map.txt, .npy, --png picture")
+    add_match_arguments(p)
+    p.set_defaults(func=cmd_match)
 
     p = sub.add_parser("train", help="train a descriptor head (see torch-awft train --help)",
                        add_help=False)

@@ -1,6 +1,21 @@
-"""A dataset of the user's own meshes in a folder, with optional ``.vts`` correspondences.
+"""A dataset of the user's own meshes in a folder: the user's own benchmark.
 
 Layer 4 (a :class:`torch.utils.data.Dataset`; the arrays are numpy).
+
+Ground truth, in either of two layouts (both may be present; a pair's own file wins):
+
+``.vts`` rows (FAUST_r, SCAPE_r style)
+    ``<stem>.vts`` next to the mesh or in ``<root>/corres/``: one 1-based vertex id per line;
+    row ``r`` of every shape is the same reference point, so shapes correspond row by row.
+    ``<stem>.sym.vts`` (optional): the mirrored point of each row.
+Per-pair maps (SHREC'19 style)
+    ``<gt>/<A>_<B>.txt``: one 1-based vertex of B per line, for every vertex of A; or, when a
+    per-shape index file ``<gt>/<A>.idx`` (1-based vertex ids of A, one per line) exists, for
+    those vertices of A only, in that order.  ``<gt_sym>/<A>_<B>.txt`` (optional, same layout):
+    the mirrored ground truth.
+
+Pairs come from :meth:`ShapeDataset.pairs` or from a pairs file (:meth:`MeshFolder.read_pairs`,
+``A B`` per line, names as in :attr:`names`).
 """
 
 from __future__ import annotations
@@ -10,9 +25,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from torch_awft.data.base import (
     ShapeDataset,
+    ShapePair,
     ShapeSample,
+    make_pair,
     read_vts,
     rows_to_vertex_map,
 )
@@ -21,7 +41,46 @@ from torch_awft.geometry.cache import BasesCache
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.mesh import load_mesh
 
-__all__ = ["MeshFolder"]
+__all__ = ["MeshFolder", "read_pair_lines"]
+
+
+def read_pair_lines(path: str | os.PathLike) -> list[tuple[str, str, str]]:
+    """``[(a, b, "FILE:LINE")]`` from a pairs file: two names per line, separated by spaces,
+    tabs or a comma; ``#`` starts a comment.
+
+    Raises
+    ------
+    TorchAWFTError
+        Unreadable file, a line without exactly two names, or no pairs.
+    """
+    pf = Path(path)
+    try:
+        lines = pf.read_text().splitlines()
+    except OSError as exc:
+        raise TorchAWFTError(f"{pf}: cannot read pairs file ({exc.strerror})") from None
+    out = []
+    for i, line in enumerate(lines, 1):
+        names = line.split("#", 1)[0].replace(",", " ").split()
+        if not names:
+            continue
+        if len(names) != 2:
+            raise TorchAWFTError(f"{pf}:{i}: expected two names 'A B', got {line.strip()!r}")
+        out.append((names[0], names[1], f"{pf}:{i}"))
+    if not out:
+        raise TorchAWFTError(f"{pf}: no pairs")
+    return out
+
+
+def _read_ids(path: Path, what: str) -> NDArray[np.int64]:
+    """1-based integer ids, one per line (extra columns ignored) -> 0-based (R,) int64."""
+    try:
+        a = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise TorchAWFTError(f"{path}: cannot read {what} ({exc})") from None
+    ids = a[:, 0] if a.size else np.zeros(0)
+    if not np.all(ids == np.round(ids)):
+        raise TorchAWFTError(f"{path}: {what} ids must be integers")
+    return ids.astype(np.int64) - 1
 
 
 class MeshFolder(ShapeDataset):
@@ -42,6 +101,11 @@ class MeshFolder(ShapeDataset):
         Match the pattern in sub-folders too (names are then relative paths without suffix).
     repair : bool
         Passed to :func:`~torch_awft.load_mesh` (remove degenerate / duplicate faces).
+    gt : str or os.PathLike, optional
+        Folder of per-pair ground-truth maps (module docstring); default ``<root>/gt`` when it
+        exists.
+    gt_sym : str or os.PathLike, optional
+        Folder of the mirrored per-pair maps.
     transform, cache, precompute_config
         As in the other datasets.
 
@@ -68,6 +132,8 @@ class MeshFolder(ShapeDataset):
         *,
         recursive: bool = False,
         repair: bool = False,
+        gt: str | os.PathLike | None = None,
+        gt_sym: str | os.PathLike | None = None,
     ) -> None:
         super().__init__(transform, cache, precompute_config)
         self.root = Path(root).expanduser()
@@ -86,6 +152,75 @@ class MeshFolder(ShapeDataset):
         self._files = files
         self._names = [str(p.relative_to(self.root).with_suffix("")) for p in files]
         self._subject_ids = [None] * len(files)
+        self.gt_dir = Path(gt).expanduser() if gt is not None else self.root / "gt"
+        if gt is not None and not self.gt_dir.is_dir():
+            raise TorchAWFTError(f"MeshFolder: ground-truth folder {self.gt_dir} not found")
+        self.gt_sym_dir = Path(gt_sym).expanduser() if gt_sym is not None else None
+        if self.gt_sym_dir is not None and not self.gt_sym_dir.is_dir():
+            raise TorchAWFTError(f"MeshFolder: ground-truth folder {self.gt_sym_dir} not found")
+
+    def read_pairs(self, path: str | os.PathLike) -> list[tuple[int, int]]:
+        """Index pairs ``(i, j)`` of a pairs file (:func:`read_pair_lines`) naming shapes of
+        this folder (by :attr:`names`, or by file name with suffix).
+
+        Raises
+        ------
+        TorchAWFTError
+            A name that is not a shape of the folder (naming the file and line).
+        """
+        index = {n: i for i, n in enumerate(self._names)}
+        index.update({str(p.relative_to(self.root)): i for i, p in enumerate(self._files)})
+        out = []
+        for a, b, where in read_pair_lines(path):
+            for n in (a, b):
+                if n not in index:
+                    raise TorchAWFTError(f"{where}: no shape {n!r} in {self.root}")
+            out.append((index[a], index[b]))
+        return out
+
+    def _pair_file(self, folder: Path | None, x: ShapeSample, y: ShapeSample) -> Path | None:
+        if folder is None:
+            return None
+        p = folder / f"{Path(x.name).name}_{Path(y.name).name}.txt"
+        return p if p.is_file() else None
+
+    def sample_pair(self, x: ShapeSample, y: ShapeSample) -> ShapePair:
+        """The :class:`ShapePair` of two samples: from the per-pair map ``<gt>/<X>_<Y>.txt``
+        when there is one (restricted to ``<gt>/<X>.idx`` when that exists), else from the
+        ``.vts`` rows (:func:`~torch_awft.data.base.make_pair`).
+
+        Raises
+        ------
+        TorchAWFTError
+            Ground truth of the wrong length or with ids out of range (naming the file).
+        """
+        p = self._pair_file(self.gt_dir, x, y)
+        if p is None:
+            return make_pair(x, y)
+        nx, ny = x.n_vertices, y.n_vertices
+        idx_file = self.gt_dir / f"{Path(x.name).name}.idx"
+        if idx_file.is_file():
+            query = _read_ids(idx_file, "index")
+            if query.size and (query.min() < 0 or query.max() >= nx):
+                raise TorchAWFTError(f"{idx_file}: vertex ids must lie in 1..{nx} "
+                                     f"({x.name} has {nx} vertices)")
+        else:
+            query = np.arange(nx, dtype=np.int64)
+
+        def targets(path: Path) -> NDArray[np.int64]:
+            t = _read_ids(path, "ground-truth map")
+            if t.shape != query.shape:
+                want = f"{query.size} (the lines of {idx_file.name})" if idx_file.is_file() \
+                    else f"{nx} (one per vertex of {x.name})"
+                raise TorchAWFTError(f"{path}: {t.size} lines, expected {want}")
+            if t.size and (t.min() < 0 or t.max() >= ny):
+                bad = int(t.min() if t.min() < 0 else t.max()) + 1
+                raise TorchAWFTError(f"{path}: target vertex {bad} out of range 1..{ny} "
+                                     f"({y.name} has {ny} vertices)")
+            return t
+
+        ps = self._pair_file(self.gt_sym_dir, x, y)
+        return ShapePair(x, y, query, targets(p), None if ps is None else targets(ps))
 
     def path(self, idx: int | str) -> Path:
         """Mesh file of shape ``idx``."""

@@ -86,6 +86,10 @@ MIN_VERTICES = 4
 
 _ARRAY_SOURCE = "<array>"
 
+#: Help text of the ``--repair`` option of every command that reads meshes.
+REPAIR_HELP = ("remove degenerate and duplicate faces (and vertices no face uses) before "
+               "anything else; non-manifold edges are accepted either way")
+
 
 class MeshWarning(UserWarning):
     """A recoverable mesh issue: components, boundary, non-manifold edges or vertices,

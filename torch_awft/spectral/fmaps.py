@@ -827,10 +827,12 @@ def match_shapes(
     zoomout_to: int | None = None,
     zoomout_step: int = 5,
     method: str = "auto",
-) -> NDArray[np.int64]:
+    return_fmap: bool = False,
+) -> NDArray[np.int64] | tuple[NDArray[np.int64], NDArray[np.float64]]:
     """For every vertex of X its match on Y, by a functional map (optionally ZoomOut-refined).
 
-    The map is solved from Y (source) to X (target), so that its point map runs X -> Y.
+    The map is solved from Y (source) to X (target), so that its point map runs X -> Y
+    (the convention of :mod:`torch_awft.spectral.maps`).
 
     Parameters
     ----------
@@ -839,17 +841,21 @@ def match_shapes(
     zoomout_to : final ZoomOut size (None: no refinement); needs that many eigenfunctions
     zoomout_step : ZoomOut step
     method : solver (:meth:`FmapProblem.solve`)
+    return_fmap : also return the functional map ``C_yx`` behind the point map
 
     Returns
     -------
     ndarray of shape (N_x,), int64
+    C_yx : ndarray of shape (k_x, k_y), float64 (only with ``return_fmap``): the solved map,
+        or ZoomOut's last one
     """
     if shape_x.coeffs.shape[1] != shape_y.coeffs.shape[1]:
         raise ValueError(f"descriptors differ in channels: {shape_x.coeffs.shape[1]} (X) and "
                          f"{shape_y.coeffs.shape[1]} (Y)")
     c_yx = fmap_problem(shape_y, shape_x, weights).solve(method)
     if zoomout_to is None:
-        return point_map(c_yx, shape_y.evecs, shape_x.evecs)
-    _, p2p = zoomout(c_yx, shape_y.evecs, shape_x.evecs, shape_x.mass, k_final=zoomout_to,
-                     step=zoomout_step)
-    return p2p
+        p2p = point_map(c_yx, shape_y.evecs, shape_x.evecs)
+    else:
+        c_yx, p2p = zoomout(c_yx, shape_y.evecs, shape_x.evecs, shape_x.mass,
+                            k_final=zoomout_to, step=zoomout_step)
+    return (p2p, c_yx) if return_fmap else p2p
