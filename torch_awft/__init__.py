@@ -14,10 +14,12 @@ from torch_awft.geometry.curvature import PrincipalCurvature, principal_curvatur
 from torch_awft.geometry.eigen import eigenpairs, eigenpairs_many
 from torch_awft.geometry.functions import FUNCTION_NAMES, input_functions
 from torch_awft.geometry.mesh import (
+    ManifoldCut,
     Mesh,
     MeshReport,
     MeshWarning,
     load_mesh,
+    manifold_cut,
     orient_faces,
     validate_mesh,
 )
@@ -38,6 +40,8 @@ _LAZY = {
     "compute_descriptor": "torch_awft.nn.descriptors",
     "PRESETS": "torch_awft.nn.descriptors",
     "DescriptorHead": "torch_awft.nn.heads",
+    "match": "torch_awft.apps.match",
+    "Correspondence": "torch_awft.apps.match",
     "SyntheticHumans": "torch_awft.data",
     "FaustRegistrations": "torch_awft.data",
     "FaustR": "torch_awft.data",
@@ -62,6 +66,7 @@ __all__ = [
     "CacheError",
     "CollectionReport",
     "ConfigError",
+    "ManifoldCut",
     "Mesh",
     "MeshError",
     "MeshReport",
@@ -79,6 +84,7 @@ __all__ = [
     "input_functions",
     "load_config",
     "load_mesh",
+    "manifold_cut",
     "operator_configs",
     "orient_faces",
     "precompute",
