@@ -26,7 +26,7 @@ from torch_awft.eval.geodesics import GeodesicSolver  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data-root", default=os.environ.get("AWFT_DATA_ROOT", ""))
-    p.add_argument("--pair", nargs=2, default=["tr_reg_080", "tr_reg_091"])
+    p.add_argument("--pair", nargs=2, default=["tr_reg_080", "tr_reg_081"])
     p.add_argument("--pipeline", default="fmap+zoomout")
     p.add_argument("--methods", default="awft,wks")
     p.add_argument("--cache")

@@ -416,7 +416,7 @@ def map_colors(vertices: ArrayLike) -> NDArray[np.float64]:
     _, _, axes = np.linalg.svd(c, full_matrices=False)
     p = c @ axes.T
     p /= np.maximum(np.abs(p).max(axis=0), 1e-300)
-    return 0.15 + 0.7 * (0.5 + 0.5 * p)
+    return 0.05 + 0.9 * (0.5 + 0.5 * p)
 
 
 def _pushed_colors(colors_x: NDArray, map_xy: NDArray, vertices_y: NDArray) -> NDArray:
