@@ -16,6 +16,10 @@ Methods
 
 Pipelines (how descriptors become a vertex map X -> Y, :func:`run_evaluation`)
 -----------------------------------------------------------------------------
+Every map follows the direction convention of :mod:`torch_awft.spectral.maps` (``map[x]`` is
+the vertex of Y matched to vertex ``x`` of X); :func:`torch_awft.match` runs the same code on
+one pair.
+
 ``nn``
     Nearest neighbours in descriptor space (CMC, ROC, CQC, mean error, flip rate).
 ``fmap``, ``fmap+zoomout``

@@ -655,7 +655,7 @@ def _degenerate(
     return repeated, zero
 
 
-_REPAIR_HINT = "; pass repair=True to remove them"
+_REPAIR_HINT = "; pass repair=True (--repair) to remove them"
 
 
 def _prepare(
