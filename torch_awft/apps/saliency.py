@@ -66,14 +66,13 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from torch_awft._atomic import atomic_write
 from torch_awft._progress import phase, steps
 from torch_awft._validation import Boolean, Interval, ListOf, Options, register, validate
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.functions import LOG_OFFSETS, log_curvature
-from torch_awft.geometry.mesh import Mesh, load_mesh
+from torch_awft.geometry.mesh import REPAIR_HELP, Mesh, load_mesh
 
 __all__ = [
     "BASELINES",
@@ -1233,9 +1232,8 @@ def render_saliency(
     Path of the written file. matplotlib (Agg, no display) is imported here only.
     """
     import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from torch_awft.apps.render import draw_mesh, new_figure, panel_grid
 
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -1247,23 +1245,9 @@ def render_saliency(
     fs = s[f].mean(axis=1)
     fs = (fs - lo) / (hi - lo) if hi > lo else np.zeros_like(fs)
     colors = matplotlib.colormaps[cmap](fs)
-    tri = v[f]
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-    c = 0.5 * (v.max(0) + v.min(0))
-    ext = np.maximum(0.5 * (v.max(0) - v.min(0)), 1e-12 + 1e-3 * float(np.ptp(v, axis=0).max()))
-    fig = Figure(figsize=(panel_size * len(views), panel_size), dpi=dpi)
-    FigureCanvasAgg(fig)
-    for i, (elev, azim) in enumerate(views):
-        ax = fig.add_subplot(1, len(views), i + 1, projection="3d", computed_zorder=False)
-        e, a = np.radians(elev), np.radians(azim)
-        eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        shade = 0.45 + 0.55 * np.abs(nrm @ eye)  # two-sided Lambert light from the viewer
-        fc = colors.copy()
-        fc[:, :3] *= shade[:, None]
-        ax.add_collection3d(
-            Poly3DCollection(tri, facecolors=fc, edgecolors="none", linewidths=0, zorder=1)
-        )
+    fig = new_figure(panel_size * len(views), panel_size, dpi)
+    for ax, (elev, azim) in zip(panel_grid(fig, 1, len(views)), views, strict=True):
+        draw_mesh(ax, v, f, colors, elev=elev, azim=azim)
         if gt_points is not None:
             g = np.atleast_1d(np.asarray(gt_points, dtype=np.int64))
             ax.scatter(
@@ -1280,18 +1264,12 @@ def render_saliency(
             ax.scatter(
                 *v[p].T, c="red", s=14, depthshade=False, edgecolors="k", linewidths=0.3, zorder=4
             )
-        for setlim, ci, ei in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c, ext, strict=True):
-            setlim(ci - ei, ci + ei)
-        ax.set_box_aspect(tuple(ext), zoom=1.0)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
     if title:
         fig.suptitle(title, fontsize=9)
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92 if title else 1, wspace=0)
-    out = Path(path)
-    with atomic_write(out) as fh:
-        fig.savefig(fh, format="png")
-    return out
+    from torch_awft.apps.render import save_figure
+
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1312,6 +1290,7 @@ def add_cli_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="worker processes for the eigensolves")
     p.add_argument("--geodesic", default="dijkstra", choices=["dijkstra", "heat"],
                    help="geodesic distances for the NMS (default dijkstra)")
+    p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
     p.add_argument("--reading", default="support", choices=["support", "argmax"],
                    help="local-maximum rule over the point's window (default support)")
     p.add_argument("--final-threshold", type=float, default=0.1,
@@ -1355,7 +1334,7 @@ def _saliency_one(args: argparse.Namespace, path: str, stem: Path) -> str:
     from torch_awft._outputs import output_file
 
     t = time.perf_counter()
-    m = load_mesh(path)
+    m = load_mesh(path, repair=getattr(args, "repair", False))
     if args.method in METHODS:
         res = detect_salient_points(
             m,

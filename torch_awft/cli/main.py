@@ -31,7 +31,23 @@ def _add_precompute_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"],
                    help="eigen-solver override (auto: dense for small meshes, else fast; "
                         "eigsh: ARPACK, the parity baseline)")
+    _add_repair_arg(p)
     _add_scheduler_args(p)
+
+
+def _add_repair_arg(p: argparse.ArgumentParser) -> None:
+    from torch_awft.geometry.mesh import REPAIR_HELP
+
+    p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
+
+
+def _meshes_for(args: argparse.Namespace, paths: list[str]) -> list:
+    """The paths, or with ``--repair`` the repaired meshes (workers cannot repair a path)."""
+    if not getattr(args, "repair", False):
+        return paths
+    from torch_awft.geometry.mesh import load_mesh
+
+    return [load_mesh(p, repair=True) for p in paths]
 
 
 SCHEDULER_HELP = (
@@ -161,8 +177,8 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
         with connect("serial" if mode == "none" else mode, args.workers) as client:
             given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-            report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
-                                 jobs=args.jobs)
+            report = _collection(args, _meshes_for(args, args.meshes), cfg, cache,
+                                 client or "serial", given, jobs=args.jobs)
         if not args.quiet:
             print(f"{report.summary()}; manifest {report.manifest}")
         if report.failed:
@@ -171,7 +187,10 @@ def cmd_precompute(args: argparse.Namespace) -> int:
         return 1 if report.failed else 0
 
     def work(path: str) -> str:
-        bases = precompute(path, config=cfg, cache=cache, jobs=args.jobs)
+        from torch_awft.geometry.mesh import load_mesh
+
+        bases = precompute(load_mesh(path, repair=args.repair), config=cfg, cache=cache,
+                           jobs=args.jobs)
         status = "cached" if "cache_path" in bases.meta else "computed"
         return (f"{status}, {bases.n_operators} operators x K={bases.k}, "
                 f"N={bases.n_vertices}")
@@ -180,7 +199,8 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
 
 def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int = 1,
-                 single_thread: bool = False, stem: str | None = None) -> str:
+                 single_thread: bool = False, stem: str | None = None,
+                 repair: bool = False) -> str:
     """Descriptor of one mesh written as ``<stem>.npy`` ``(N, C)`` and ``.json`` (atomic);
     ``stem`` from :func:`torch_awft._outputs.output_names` (default ``OUT/<mesh stem>``).
 
@@ -198,8 +218,8 @@ def describe_one(path: str, preset: str, frames: str, cache, out: str, jobs: int
         import torch
 
         torch.set_num_threads(1)
-    desc, names = compute_descriptor(load_mesh(path), preset, frames=frames, cache=cache,
-                                     jobs=jobs)
+    desc, names = compute_descriptor(load_mesh(path, repair=repair), preset, frames=frames,
+                                     cache=cache, jobs=jobs)
     stem = Path(stem) if stem else Path(out) / Path(path).stem
     with output_file(f"{stem}.npy") as fh:
         np.save(fh, desc)
@@ -229,7 +249,7 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
     def work(path: str) -> str:
         return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
-                            stem=str(stems[path]))
+                            stem=str(stems[path]), repair=args.repair)
 
     return _each_mesh(args, "describe", work)
 
@@ -261,8 +281,9 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
     failed = 0
     try:
         given = {str(Path(m).expanduser().absolute()): m for m in args.meshes}
-        report = _collection(args, args.meshes, cfg, cache, client or "serial", given,
-                             label="describe", jobs=args.jobs if serial else 1)
+        report = _collection(args, _meshes_for(args, args.meshes), cfg, cache,
+                             client or "serial", given, label="describe",
+                             jobs=args.jobs if serial else 1)
         failed = len(report.failed)
         # absolute paths: the workers need not share this process's working directory
         ok = [r.name for r in report.records if r.status != "failed"]
@@ -270,12 +291,13 @@ def _describe_distributed(args: argparse.Namespace, mode: str, stems: dict) -> i
         root = str(cache.root.absolute())
         if serial:
             results = ((given.get(m, m), _call(describe_one, m, args.preset, args.frames, root,
-                                               out, args.jobs, False, str(stems[given.get(m, m)])))
+                                               out, args.jobs, False,
+                                               str(stems[given.get(m, m)]), args.repair))
                        for m in ok)
         else:
             run = uuid.uuid4().hex[:8]  # a rerun after Ctrl-C must not meet cancelled keys
             futures = {client.submit(describe_one, m, args.preset, args.frames, root, out, 1,
-                                     True, str(stems[given.get(m, m)]),
+                                     True, str(stems[given.get(m, m)]), args.repair,
                                      key=f"awft-describe-{run}-{i}-{Path(m).name}", retries=2):
                        given.get(m, m) for i, m in enumerate(ok)}
             from distributed import as_completed
@@ -323,8 +345,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         check_writable_folder(args.cache, "--cache")
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     check_evaluation(methods, args.pipeline)
-    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
-    pairs = ds.pairs(args.protocol)
+    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache,
+                      repair=args.repair, gt=args.gt, gt_sym=args.gt_sym)
+    if args.pairs:
+        if not hasattr(ds, "read_pairs"):
+            from torch_awft.errors import ConfigError
+
+            raise ConfigError(f"--pairs needs --dataset FOLDER, not {args.dataset!r}")
+        pairs = ds.read_pairs(args.pairs)
+    else:
+        pairs = ds.pairs(args.protocol)
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
     frames = [f.strip() for f in args.frames.split(",")]
@@ -507,6 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes per shape with --scheduler none (default 1)")
     p.add_argument("--out", required=True, help="output folder")
+    _add_repair_arg(p)
     _add_scheduler_args(p)
     p.set_defaults(func=cmd_describe)
 
@@ -524,6 +555,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"],
                    help="geodesic distances of the error curves (default heat)")
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
+    p.add_argument("--pairs", help="with --dataset FOLDER: text file of pairs 'A B' per line "
+                                   "(shape names) instead of --protocol")
+    p.add_argument("--gt", help="with --dataset FOLDER: folder of per-pair ground truth "
+                                "A_B.txt (1-based; default FOLDER/gt)")
+    p.add_argument("--gt-sym", help="folder of the mirrored per-pair ground truth A_B.txt")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "
                         "fmap+orient+zoomout, learned-fmap:CKPT; non-nn rows are "
@@ -532,8 +568,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
     p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
     p.add_argument("--out", required=True, help="report folder")
+    _add_repair_arg(p)
     _add_scheduler_args(p)
     p.set_defaults(func=cmd_evaluate)
+
+    from torch_awft.cli.match import add_match_arguments, cmd_match
+
+    p = sub.add_parser("match", help="the vertex map between two meshes (or --pairs FILE): "
+                                     ".map.txt, .npy, --png picture")
+    add_match_arguments(p)
+    p.set_defaults(func=cmd_match)
 
     p = sub.add_parser("train", help="train a descriptor head (see torch-awft train --help)",
                        add_help=False)
