@@ -62,7 +62,8 @@ def imported_modules(path: Path) -> list[tuple[int, str]]:
             else:
                 mod = node.module or ""
             if mod == "torch_awft":  # `from torch_awft import data`: the submodule data
-                out += [(node.lineno, f"{mod}.{a.name}") for a in node.names]
+                out += [(node.lineno, f"{mod}.{a.name}") for a in node.names
+                        if not a.name.startswith("__")]  # __version__ is the package's own
             else:
                 out.append((node.lineno, mod))
     return [(line, m) for line, m in out if m == "torch_awft" or m.startswith("torch_awft.")]

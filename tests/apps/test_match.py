@@ -115,7 +115,7 @@ def test_bad_methods_and_checkpoints(tmp_path, posed):
         match(posed, posed, "sift")
     with pytest.raises(ConfigError, match="unknown pipeline 'zoom'"):
         Matcher("awft", "zoom")
-    with pytest.raises(ConfigError, match=r"nope\.pt: head checkpoint not found"):
+    with pytest.raises(ConfigError, match=r"nope\.pt: cannot read head checkpoint \(No such file"):
         Matcher("awft+head", checkpoint=tmp_path / "nope.pt")
     junk = tmp_path / "junk.pt"
     junk.write_text("not a checkpoint")

@@ -39,7 +39,8 @@ def add_match_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", help="checkpoint of awft+head / learned (instead of ':')")
     p.add_argument("--pipeline", default="fmap+zoomout",
                    help=f"{', '.join(MatchPipelines)} (default fmap+zoomout)")
-    p.add_argument("--frames", choices=["aligned", "reference"], default="aligned")
+    p.add_argument("--frames", choices=["aligned", "reference"], default="aligned",
+                   help="curvature frames of the AWFT operators (default aligned)")
     p.add_argument("--cache", help="precompute cache folder (bases are reused across runs)")
     p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
     p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
