@@ -106,6 +106,22 @@ def make_mobius(n: int = 12) -> MeshArrays:
     return MeshArrays(v, f.astype(np.int64))
 
 
+def make_bumpy_torus(nu: int = 16, nv: int = 14, size: float = 1.0) -> MeshArrays:
+    """A seeded bumpy elliptic torus of ``nu·nv`` vertices (16·14 = 224, just above the
+    presets' K = 200): generic, so no eigenspace is degenerate. ``size`` scales it."""
+    u, w = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
+                       indexing="ij")
+    r = 0.4 * (1.0 + 0.1 * np.random.default_rng(0).standard_normal(u.shape))
+    v = np.stack([(1 + r * np.cos(w)) * np.cos(u), 0.8 * (1 + r * np.cos(w)) * np.sin(u),
+                  r * np.sin(w)], axis=-1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return MeshArrays(v * size, f.astype(np.int64))
+
+
 class MeshFactory:
     """The ``make_*`` builders as a fixture (``meshes.cube()``, ``meshes.flat_grid(6)``, ...).
 
@@ -119,6 +135,7 @@ class MeshFactory:
     flat_grid = staticmethod(make_flat_grid)
     two_components = staticmethod(make_two_components)
     mobius = staticmethod(make_mobius)
+    bumpy_torus = staticmethod(make_bumpy_torus)
 
 
 @pytest.fixture

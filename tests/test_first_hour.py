@@ -21,28 +21,13 @@ from torch_awft.geometry.bases import MissingOperatorError, OperatorConfig, find
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _torus(nu=16, nv=14):
-    """A bumpy torus of nu·nv vertices (as tests/geometry/test_scale.py)."""
-    u, w = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    r = 0.4 * (1.0 + 0.1 * np.random.default_rng(0).standard_normal(u.shape))
-    v = np.stack([(1 + r * np.cos(w)) * np.cos(u), 0.8 * (1 + r * np.cos(w)) * np.sin(u),
-                  r * np.sin(w)], axis=-1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return v, f
-
-
-def test_readme_quick_start_runs_as_pasted(tmp_path, monkeypatch):
+def test_readme_quick_start_runs_as_pasted(tmp_path, monkeypatch, meshes):
     """The README's Python block, on a small mesh written as ``tr_reg_000.ply``."""
     import trimesh
 
     text = (ROOT / "README.md").read_text()
     block = text.split("## Quick start (Python)", 1)[1].split("```python", 1)[1].split("```")[0]
-    v, f = _torus()
+    v, f = meshes.bumpy_torus()
     trimesh.Trimesh(v, f, process=False).export(tmp_path / "tr_reg_000.ply")
     monkeypatch.chdir(tmp_path)
     scope: dict = {}
@@ -68,8 +53,8 @@ def test_typed_angles_match_exact_operators():
         find_operator([OperatorConfig(100.0, math.pi / 4 + 1e-6)], 100, math.pi / 4)
 
 
-def test_load_mesh_takes_what_precompute_takes():
-    v, f = _torus(8, 6)
+def test_load_mesh_takes_what_precompute_takes(meshes):
+    v, f = meshes.bumpy_torus(8, 6)
     m = load_mesh((v, f))
     assert m.n_vertices == len(v)
     assert load_mesh(m) is m
@@ -89,11 +74,11 @@ class _FakeBatch:
         self.num_graphs = len(meshes)
 
 
-def test_from_pyg_refuses_a_batch_and_from_pyg_batch_splits_it():
+def test_from_pyg_refuses_a_batch_and_from_pyg_batch_splits_it(meshes):
     from torch_awft.errors import MeshError
     from torch_awft.nn.pyg import from_pyg, from_pyg_batch
 
-    a, b = _torus(8, 6), _torus(10, 6)
+    a, b = meshes.bumpy_torus(8, 6), meshes.bumpy_torus(10, 6)
     batch = _FakeBatch([a, b])
     with pytest.raises(MeshError, match="a batch of 2 graphs"):
         from_pyg(batch)

@@ -6,6 +6,7 @@ so that ``import torch_awft`` stays light for the geometry core.
 """
 
 from torch_awft import _compat
+from torch_awft._version import __version__ as __version__
 from torch_awft.errors import CacheError, ConfigError, MeshError, SolverError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache
@@ -23,8 +24,6 @@ from torch_awft.geometry.mesh import (
 )
 from torch_awft.geometry.precompute import operator_configs, precompute
 from torch_awft.parallel.collection import CollectionReport, ShapeRecord, precompute_collection
-
-__version__ = "0.2.0"
 
 _compat.install()
 

@@ -21,26 +21,10 @@ SCALES = (1e-6, 1.0, 1e6)
 NOT_INVARIANT_FUNCTIONS = ("HKS", "WKS")
 
 
-def _mesh():
-    """A bumpy 2 cm torus of 16 × 14 = 224 vertices (generic: no symmetric eigenspaces)."""
-    nu, nv = 16, 14
-    u, w = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    rng = np.random.default_rng(0)
-    r = 0.4 * (1.0 + 0.1 * rng.standard_normal(u.shape))
-    v = np.stack([(1 + r * np.cos(w)) * np.cos(u), 0.8 * (1 + r * np.cos(w)) * np.sin(u),
-                  r * np.sin(w)], axis=-1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
-                        np.stack([a, c, d], -1).reshape(-1, 3)])
-    return v * 0.01, f
-
-
 @pytest.fixture(scope="module")
-def mesh():
-    return _mesh()
+def mesh(meshes):
+    """A 2 cm bumpy torus (224 vertices, generic eigenspaces)."""
+    return meshes.bumpy_torus(size=0.01)
 
 
 def _normalised(d: np.ndarray) -> np.ndarray:

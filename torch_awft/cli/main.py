@@ -436,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="-v: library INFO lines (progress of long work); -vv: DEBUG, "
                              "and Dask's own INFO lines")
-    from torch_awft import __version__
+    from torch_awft._version import __version__
 
     parser.add_argument("--version", action="version", version=f"torch-awft {__version__}")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
@@ -518,34 +518,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextlib.contextmanager
 def _progress_output(quiet: bool, verbose: int):
     """Feedback on long work (the library's ``torch_awft.progress`` logger): phase lines
     ("cache miss: computing 9 operators ...") unless ``-q``; on a terminal also tqdm bars per
-    operator / ensemble run / window-maxima operator; one line per step instead with ``-v``
-    off a terminal."""
+    operator / ensemble run / window-maxima pass; one line per step instead with ``-v`` off a
+    terminal.  The logger's level and filters are restored afterwards."""
     import functools
 
     from torch_awft._progress import log as progress_log
     from torch_awft._progress import progress_bars
 
-    if quiet:
-        progress_log.setLevel(logging.WARNING)
-        return contextlib.nullcontext()
-    progress_log.setLevel(min(progress_log.getEffectiveLevel(), logging.INFO))
+    level = progress_log.level
     tty = sys.stderr.isatty()
-    progress_log.removeFilter(_no_steps)  # main() may run more than once in a process
-    if tty or not verbose:
+    progress_log.setLevel(logging.WARNING if quiet else
+                          min(progress_log.getEffectiveLevel(), logging.INFO))
+    hide_steps = not quiet and (tty or not verbose)
+    if hide_steps:
         progress_log.addFilter(_no_steps)
-    if not tty:
-        return contextlib.nullcontext()
-    from tqdm import tqdm
-    from tqdm.contrib.logging import logging_redirect_tqdm
+    try:
+        if quiet or not tty:
+            yield
+            return
+        from tqdm import tqdm
+        from tqdm.contrib.logging import logging_redirect_tqdm
 
-    stack = contextlib.ExitStack()
-    stack.enter_context(logging_redirect_tqdm())
-    stack.enter_context(progress_bars(functools.partial(tqdm, file=sys.stderr, leave=False,
-                                                        dynamic_ncols=True)))
-    return stack
+        with logging_redirect_tqdm(), progress_bars(functools.partial(
+                tqdm, file=sys.stderr, leave=False, dynamic_ncols=True)):
+            yield
+    finally:
+        progress_log.setLevel(level)
+        if hide_steps:
+            progress_log.removeFilter(_no_steps)
 
 
 def _no_steps(record: logging.LogRecord) -> bool:
