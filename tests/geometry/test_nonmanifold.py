@@ -123,3 +123,23 @@ def test_descriptors_with_duplicate_face_and_fin(human, preset):
     u2 = d2[:-1] / np.linalg.norm(d2[:-1], axis=0)
     err = np.abs(u2 - u1)[far].max() / np.abs(u1).max()
     assert err < 2e-3, err
+
+
+def test_geodesics_and_match_on_a_fin(human):
+    """The evaluation's geodesics and torch_awft.match run on the defective mesh too."""
+    from torch_awft.apps.match import match
+    from torch_awft.eval.geodesics import GeodesicSolver
+
+    v, f = np.asarray(human.vertices), np.asarray(human.faces)
+    v2, f2, a, _ = _fin(v, f, 0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m2 = load_mesh(v2, f2, repair=True)
+        src, dst = np.zeros(5, dtype=np.int64), np.arange(100, 105)
+        for method in ("heat", "dijkstra"):
+            g1 = GeodesicSolver(v, f, method=method).pairwise(src, dst)
+            g2 = GeodesicSolver(m2.vertices, m2.faces, method=method).pairwise(src, dst)
+            np.testing.assert_allclose(g2, g1, rtol=1e-3)
+        c = match(m2, human, "awft", "nn")
+    assert c.map.shape == (len(v2),)
+    assert np.mean(c.map[:-1] == np.arange(len(v))) > 0.99

@@ -444,7 +444,7 @@ def render_correspondence(
     *,
     views: tuple[tuple[float, float], ...] = ((10.0, -90.0), (10.0, 90.0)),
     up: str = "y",
-    dpi: int = 80,
+    dpi: int = 64,
     panel_size: float = 2.6,
 ) -> Path:
     """A PNG of maps ``source -> target``: per row the source coloured by :func:`map_colors`
