@@ -276,9 +276,9 @@ def pyfm_inputs(bumpy_pair):
     p = bumpy_pair
     (ex, lx, mx), (ey, ly, my) = p.bx, p.by
     rng = np.random.default_rng(5)
-    dx = fmaps.normalize_descriptors(_hks(lx, ex, 8) + 0.02 * rng.standard_normal((len(ex), 8)),
-                                     mx)
-    dy = fmaps.normalize_descriptors(_hks(ly, ey, 8), my)
+    noise = 0.02 * rng.standard_normal((len(ex), 8))
+    dx = fmaps.mass_normalize_descriptors(_hks(lx, ex, 8) + noise, mx)
+    dy = fmaps.mass_normalize_descriptors(_hks(ly, ey, 8), my)
     return SimpleNamespace(p=p, dx=dx, dy=dy, k1=12, k2=10)
 
 

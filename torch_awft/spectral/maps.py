@@ -24,10 +24,11 @@ Learned networks (:mod:`torch_awft.nn.fmap_net`) also compute ``C_xy`` (K_y, K_x
 carries functions from the source to the target; it is *not* the functional map of
 ``map_xy`` and is kept under that name only.
 
-The solvers live in :mod:`torch_awft.spectral.fmaps`, whose ``point_map(c, evecs_src,
-evecs_tgt)`` is phrased from the functional map's point of view ("source" = the shape whose
-functions ``c`` takes); the two functions here are that code with the arguments in the order of
-the convention above.
+The solvers live in :mod:`torch_awft.spectral.fmaps`, the point-map code in
+:mod:`torch_awft.spectral.pointmaps`, whose ``point_map(c, evecs_src, evecs_tgt)`` is phrased
+from the functional map's point of view ("source" = the shape whose functions ``c`` takes);
+the two functions here are that code with the arguments in the order of the convention
+above.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from torch_awft.spectral.fmaps import fmap_from_point_map, point_map
+from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 
 __all__ = ["fmap_to_map", "map_to_fmap"]
 
@@ -48,7 +49,7 @@ def fmap_to_map(c_yx: ArrayLike, evecs_x: ArrayLike, evecs_y: ArrayLike, *,
     ----------
     c_yx : (K_x, K_y) float
     evecs_x : (N_x, ≥K_x) float, evecs_y : (N_y, ≥K_y) float
-    dtype : precision of the nearest-neighbour search (:func:`.fmaps.nearest_rows`)
+    dtype : precision of the nearest-neighbour search (:func:`.pointmaps.nearest_rows`)
     """
     return point_map(c_yx, evecs_y, evecs_x, dtype=dtype)
 

@@ -1,0 +1,123 @@
+"""Point maps ↔ functional maps, and the one nearest-neighbour kernel of the package
+(:func:`nearest_rows`).
+
+Layer spectral (numpy / scipy).  The functions here are phrased from the functional map's
+point of view (``C`` of shape (k_tgt, k_src) carries functions from the source to the target;
+its point map runs target → source); :mod:`torch_awft.spectral.maps` restates them in the
+package's one direction convention.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from torch_awft.spectral._arrays import f64
+from torch_awft.spectral.operators import project
+
+__all__ = ["fmap_from_point_map", "nearest_rows", "point_map"]
+
+# Rows of the query block in the brute-force nearest-neighbour search (about 10 MB of float32
+# distances per block against 5k reference rows; larger blocks were slower, out of cache).
+_NN_BLOCK = 512
+
+
+def nearest_rows(
+    query: ArrayLike, reference: ArrayLike, *, method: str = "auto",
+    dtype: type = np.float32,
+) -> NDArray[np.int64]:
+    """Index of the nearest ``reference`` row (Euclidean) for every ``query`` row.
+
+    Parameters
+    ----------
+    query : ndarray of shape (q, d), float
+    reference : ndarray of shape (n, d), float
+    method : "kdtree" (scipy cKDTree), "brute" (blocked ‖x‖² − 2xy + ‖y‖²) or "auto" (the
+        tree up to d = 8, where it is faster; brute force beyond, where a k-d tree visits
+        most of its leaves)
+    dtype : working precision of the brute-force distances (float32 by default: 3–5× faster
+        than float64 on 5k × 5k points; only near-ties can resolve differently)
+
+    Returns
+    -------
+    ndarray of shape (q,), int64
+    """
+    x = f64(query, "query", 2)
+    y = f64(reference, "reference", 2)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"query {x.shape} and reference {y.shape} differ in dimension")
+    if method == "auto":
+        method = "kdtree" if x.shape[1] <= 8 else "brute"
+    if method == "kdtree":
+        return cKDTree(y).query(x, k=1)[1].astype(np.int64)
+    if method != "brute":
+        raise ValueError(f"method must be auto, kdtree or brute, got {method!r}")
+    x, y = x.astype(dtype, copy=False), y.astype(dtype, copy=False)
+    ysq = np.einsum("ij,ij->i", y, y)
+    out = np.empty(len(x), dtype=np.int64)
+    for lo in range(0, len(x), _NN_BLOCK):
+        d = x[lo : lo + _NN_BLOCK] @ y.T
+        d *= -2.0
+        d += ysq[None, :]  # ‖x‖² is constant per row and does not change the argmin
+        out[lo : lo + _NN_BLOCK] = np.argmin(d, axis=1)
+    return out
+
+
+def point_map(
+    c: ArrayLike, evecs_src: ArrayLike, evecs_tgt: ArrayLike, *, adjoint: bool = False,
+    method: str = "auto", dtype: type = np.float32,
+) -> NDArray[np.int64]:
+    """Vertex map ``target -> source`` from a functional map ``C`` (k_tgt, k_src).
+
+    Nearest neighbours between the rows of ``Φ_tgt`` and of ``Φ_src Cᵀ`` (pyFM's default:
+    both spectral embeddings aligned by ``C``, exact for an orthogonal ``C``), or with
+    ``adjoint=True`` between ``Φ_tgt C`` and ``Φ_src`` (the pull-back ``Φ_tgt C ≈ Π Φ_src``).
+
+    Parameters
+    ----------
+    c : ndarray of shape (k_tgt, k_src), float
+    evecs_src : ndarray of shape (N_src, K_src ≥ k_src), float
+    evecs_tgt : ndarray of shape (N_tgt, K_tgt ≥ k_tgt), float
+    adjoint : see above
+    method, dtype : nearest-neighbour backend and precision (:func:`nearest_rows`)
+
+    Returns
+    -------
+    ndarray of shape (N_tgt,), int64: for every target vertex its source vertex
+    """
+    cm = f64(c, "C", 2)
+    k2, k1 = cm.shape
+    ps = f64(evecs_src, "evecs_src", 2)
+    pt = f64(evecs_tgt, "evecs_tgt", 2)
+    if ps.shape[1] < k1 or pt.shape[1] < k2:
+        raise ValueError(f"C {cm.shape} needs at least ({k2}, {k1}) eigenfunctions, "
+                         f"got {pt.shape[1]} (target) and {ps.shape[1]} (source)")
+    if adjoint:
+        return nearest_rows(pt[:, :k2] @ cm, ps[:, :k1], method=method, dtype=dtype)
+    return nearest_rows(pt[:, :k2], ps[:, :k1] @ cm.T, method=method, dtype=dtype)
+
+
+def fmap_from_point_map(
+    p2p_ts: ArrayLike, evecs_src: ArrayLike, evecs_tgt: ArrayLike, mass_tgt: ArrayLike
+) -> NDArray[np.float64]:
+    """``C = Φ_tgtᵀ M_tgt Π Φ_src`` (k_tgt, k_src) of a vertex map ``target -> source``.
+
+    Parameters
+    ----------
+    p2p_ts : ndarray of shape (N_tgt,), int; source vertex of every target vertex
+    evecs_src : ndarray of shape (N_src, k_src), float
+    evecs_tgt : ndarray of shape (N_tgt, k_tgt), float; M_tgt-orthonormal
+    mass_tgt : ndarray of shape (N_tgt,), float
+
+    Returns
+    -------
+    ndarray of shape (k_tgt, k_src), float64
+    """
+    p = np.asarray(p2p_ts, dtype=np.int64)
+    ps = f64(evecs_src, "evecs_src", 2)
+    pt = f64(evecs_tgt, "evecs_tgt", 2)
+    if p.shape != (pt.shape[0],):
+        raise ValueError(f"p2p_ts must have shape ({pt.shape[0]},), got {p.shape}")
+    return project(ps[p], pt, mass_tgt)
+

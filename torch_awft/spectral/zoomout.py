@@ -1,0 +1,112 @@
+"""ZoomOut (Melzi et al. 2019): spectral upsampling of a functional map, and its objective.
+
+Layer spectral (numpy / scipy).  :func:`zoomout` alternates point map ↔ functional map
+(:mod:`torch_awft.spectral.pointmaps`) while growing ``k``; :func:`zoomout_energy` is the
+paper's objective Σ_k (1/k) ‖C_kᵀ C_k − I_k‖², evaluated on the point map for every size ``k``
+of a schedule.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from torch_awft.spectral._arrays import f64
+from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
+
+__all__ = ["zoomout", "zoomout_energy"]
+
+
+def zoomout(
+    c: ArrayLike,
+    evecs_src: ArrayLike,
+    evecs_tgt: ArrayLike,
+    mass_tgt: ArrayLike,
+    *,
+    k_final: int,
+    step: int = 1,
+    adjoint: bool = False,
+    dtype: type = np.float32,
+    return_history: bool = False,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]] | tuple[
+    NDArray[np.float64], NDArray[np.int64], list[NDArray[np.int64]]
+]:
+    """ZoomOut (Melzi et al. 2019): from ``C`` (k0, k0) up to (k_final, k_final) by ``step``.
+
+    Each iteration converts the current ``C`` to a point map (:func:`point_map`) and that map
+    back to a functional map ``step`` larger (:func:`fmap_from_point_map`); the returned point
+    map is the one of the final ``C`` (as pyFM's ``zoomout_refine(..., return_p2p=True)``).
+
+    Parameters
+    ----------
+    c : ndarray of shape (k0_tgt, k0_src), float; the initial map ``source -> target``
+    evecs_src : ndarray of shape (N_src, K ≥ k_final), float
+    evecs_tgt : ndarray of shape (N_tgt, K ≥ k_final), float
+    mass_tgt : ndarray of shape (N_tgt,), float
+    k_final : final size (``k_final − k0`` a multiple of ``step``)
+    step : size increase per iteration
+    adjoint, dtype : point-map variant and nearest-neighbour precision (:func:`point_map`)
+    return_history : also return the point map of every iteration (the initial map first)
+
+    Returns
+    -------
+    C : ndarray of shape (k_final, k_final), float64
+    p2p_ts : ndarray of shape (N_tgt,), int64
+    history : list of ndarrays of shape (N_tgt,), int64 (only with ``return_history``)
+    """
+    cm = f64(c, "C", 2)
+    ps = f64(evecs_src, "evecs_src", 2)
+    pt = f64(evecs_tgt, "evecs_tgt", 2)
+    k2, k1 = cm.shape
+    if step < 1 or (k_final - k1) % step or (k_final - k2) % step or k_final < max(k1, k2):
+        raise ValueError(f"cannot grow C {cm.shape} to {k_final} in steps of {step}")
+    if min(ps.shape[1], pt.shape[1]) < k_final:
+        raise ValueError(f"k_final={k_final} exceeds the eigenfunctions given "
+                         f"({ps.shape[1]} source, {pt.shape[1]} target)")
+    history = []
+    n_iter = (k_final - k1) // step
+    for _ in range(n_iter):
+        p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
+        history.append(p2p)
+        k1, k2 = k1 + step, k2 + step
+        cm = fmap_from_point_map(p2p, ps[:, :k1], pt[:, :k2], mass_tgt)
+    p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
+    history.append(p2p)
+    if return_history:
+        return cm, p2p, history
+    return cm, p2p
+
+
+def zoomout_energy(
+    p2p_ts: ArrayLike,
+    evecs_src: ArrayLike,
+    evecs_tgt: ArrayLike,
+    mass_tgt: ArrayLike,
+    ks: Sequence[int],
+) -> float:
+    """ZoomOut's objective Σ_{k ∈ ks} (1/k) ‖C_kᵀ C_k − I_k‖²_F of a point map.
+
+    ``C_k = Φ_tgt[:, :k]ᵀ M_tgt Π Φ_src[:, :k]``: the map's functional map at size ``k``,
+    orthogonal for an area-preserving map (Melzi et al. 2019, §4).
+
+    Parameters
+    ----------
+    p2p_ts : ndarray of shape (N_tgt,), int
+    evecs_src, evecs_tgt : ndarrays of shape (N_src, K), (N_tgt, K), float; K ≥ max(ks)
+    mass_tgt : ndarray of shape (N_tgt,), float
+    ks : sizes to sum over
+
+    Returns
+    -------
+    float
+    """
+    kmax = max(ks)
+    c = fmap_from_point_map(p2p_ts, f64(evecs_src, "evecs_src", 2)[:, :kmax],
+                            f64(evecs_tgt, "evecs_tgt", 2)[:, :kmax], mass_tgt)
+    total = 0.0
+    for k in ks:
+        ck = c[:k, :k]
+        total += float(np.sum(np.square(ck.T @ ck - np.eye(k)))) / k
+    return total
