@@ -120,7 +120,7 @@ def test_dask_info_lines_only_with_vv(monkeypatch, verbose, quiet):
     pytest.importorskip("distributed")
     import importlib
 
-    from torch_awft.parallel import collection
+    from torch_awft.parallel import cluster
 
     cli = importlib.import_module("torch_awft.cli.main")
 
@@ -136,6 +136,6 @@ def test_dask_info_lines_only_with_vv(monkeypatch, verbose, quiet):
 
         assert os.environ["DASK_LOGGING__DISTRIBUTED"] == "warning"  # the workers inherit it
         assert sched.level == logging.WARNING
-        assert collection._dask_log_level() == logging.ERROR
+        assert cluster._dask_log_level() == logging.ERROR
     else:
-        assert collection._dask_log_level() is False  # -vv: Dask's own lines are shown
+        assert cluster._dask_log_level() is False  # -vv: Dask's own lines are shown

@@ -38,15 +38,10 @@ other than a library error is retried ``retries`` times; a library error
 (:class:`~torch_awft.errors.MeshError`, ``SolverError``) is deterministic, is not retried and
 is recorded with its message.
 
-The *manifest* is a JSON file (default ``<cache>/manifest-<settings hash>.json``) listing each
-shape with its cache key, status (``done`` | ``cached`` | ``failed``), timings and error,
-rewritten as shapes complete (at most every ``manifest_interval`` seconds) by an atomic
-read-modify-write under a lock (``<manifest>.lock``), so runs sharing one manifest merge their
-records instead of erasing each other's (the newest record of a shape wins).  A rerun skips
-shapes whose manifest entry is ``done``/``cached`` for the same settings and unchanged file
-(size, mtime *and* SHA-256 of the bytes, so an edit that keeps size and mtime is seen) *and*
-whose cache entry validates (:meth:`BasesCache.load`: structure and content; a truncated or
-damaged entry is recomputed); everything else, failed shapes included, is scheduled again.
+The *manifest* (a JSON file of one record per shape, merged under a lock, so that runs
+sharing it keep each other's records; a rerun skips shapes that are done for the same
+settings and file bytes and whose cache entry validates) lives in
+:mod:`torch_awft.parallel.manifest`, the Dask clusters in :mod:`torch_awft.parallel.cluster`.
 """
 
 from __future__ import annotations
@@ -59,17 +54,24 @@ import os
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from torch_awft._atomic import atomic_write, file_lock
 from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig
 from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.mesh import Mesh
+from torch_awft.parallel.cluster import connect, local_client
+from torch_awft.parallel.manifest import (
+    MANIFEST_FORMAT,
+    CollectionReport,
+    Manifest,
+    ShapeRecord,
+    file_stat,
+)
 
 __all__ = [
     "MANIFEST_FORMAT",
@@ -81,8 +83,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-MANIFEST_FORMAT = 1
-STATUSES = ("done", "cached", "failed")
 # scheduling priorities: finish started shapes before preparing new ones (bounded memory)
 _PRIORITY = {"prepare": 0, "summary": 5, "eigen": 10, "assemble": 20}
 
@@ -224,232 +224,6 @@ def _assemble(summary: dict[str, Any], settings: _Settings, *pairs: dict[str, An
     return result
 
 
-# --------------------------------------------------------------------------- records
-
-
-@dataclass
-class ShapeRecord:
-    """What happened to one shape of a collection.
-
-    ``status`` is ``"done"`` (computed in this run), ``"cached"`` (found in the cache, by the
-    manifest or by a validated cache read) or ``"failed"`` (``error`` says why).  Timings in
-    seconds: ``prepare`` (load, key, matrices), ``eigen`` (sum of the O solves, i.e. CPU time
-    on one core), ``assemble`` (stack + write), ``wall`` (submission to completion as seen by
-    the client, queueing included).  ``same_as`` names the shape of this run whose
-    computation served this one (byte-identical meshes share one cache key and one entry).
-    """
-
-    name: str
-    status: str
-    key: str | None = None
-    n_vertices: int | None = None
-    k: int | None = None
-    n_operators: int | None = None
-    error: str | None = None
-    warnings: list[str] = field(default_factory=list)
-    seconds: dict[str, float] = field(default_factory=dict)
-    file: dict[str, Any] | None = None
-    settings: str | None = None
-    finished: float | None = None
-    same_as: str | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d.pop("name")
-        d["seconds"] = {k: round(v, 4) for k, v in self.seconds.items()}
-        return d
-
-
-@dataclass
-class CollectionReport:
-    """The outcome of :func:`precompute_collection`: one :class:`ShapeRecord` per shape, in
-    input order; ``computed`` / ``cached`` / ``failed`` list the names by status."""
-
-    records: list[ShapeRecord]
-    wall_seconds: float
-    n_workers: int
-    manifest: Path | None
-    cache: Path
-
-    def _names(self, status: str) -> list[str]:
-        return [r.name for r in self.records if r.status == status]
-
-    @property
-    def computed(self) -> list[str]:
-        return self._names("done")
-
-    @property
-    def cached(self) -> list[str]:
-        return self._names("cached")
-
-    @property
-    def failed(self) -> list[str]:
-        return self._names("failed")
-
-    @property
-    def errors(self) -> dict[str, str]:
-        return {r.name: r.error or "" for r in self.records if r.status == "failed"}
-
-    def __getitem__(self, name: str) -> ShapeRecord:
-        for r in self.records:
-            if r.name == name:
-                return r
-        raise KeyError(name)
-
-    def summary(self) -> str:
-        return (f"{len(self.records)} shapes: {len(self.computed)} computed, "
-                f"{len(self.cached)} cached, {len(self.failed)} failed in "
-                f"{self.wall_seconds:.1f} s on {self.n_workers} worker(s)")
-
-
-class _Manifest:
-    """The JSON manifest: read at the start, this run's records merged into the file on disk
-    under a lock and rewritten atomically (throttled)."""
-
-    def __init__(self, path: Path | None, settings: _Settings, interval: float,
-                 verify: str = "full") -> None:
-        self.path, self.interval, self.verify = path, interval, verify
-        self.settings = settings
-        self.entries = self._read(warn=True)
-        self.mine: dict[str, dict[str, Any]] = {}  # records of this run
-        self._last_write = 0.0
-        self._dirty = False
-
-    def _read(self, warn: bool = False) -> dict[str, dict[str, Any]]:
-        if self.path is None or not self.path.exists():
-            return {}
-        try:
-            data = json.loads(self.path.read_text())
-            if data.get("format") != MANIFEST_FORMAT:
-                raise ValueError(f"manifest format {data.get('format')!r}")
-            return dict(data.get("shapes", {}))
-        except (OSError, ValueError, AttributeError) as exc:
-            if warn:
-                warnings.warn(f"{self.path}: ignoring unreadable manifest ({exc})",
-                              stacklevel=4)
-            return {}
-
-    def reusable(self, name: str, file: dict[str, Any] | None, key: str | None,
-                 cache: BasesCache) -> dict[str, Any] | None:
-        """The entry of ``name`` if it can be trusted without touching the mesh: same
-        settings, same file bytes, and a cache entry that validates."""
-        e = self.entries.get(name)
-        if not e or e.get("status") not in ("done", "cached"):
-            return None
-        if e.get("settings") != self.settings.token() or (e.get("k") or 0) < self.settings.k:
-            return None
-        if file is not None and e.get("file") != file:
-            return None
-        if key is not None and e.get("key") != key:
-            return None
-        if not e.get("key"):
-            return None
-        if self.verify == "structure":
-            ok = cache.probe(e["key"], self.settings.k, e.get("n_vertices"))
-        else:
-            ok = cache.load(e["key"], self.settings.k, e.get("n_vertices")) is not None
-        return e if ok else None
-
-    def update(self, record: ShapeRecord) -> None:
-        self.mine[record.name] = record.to_json()
-        self._dirty = True
-        self.flush(force=False)
-
-    def flush(self, force: bool = True) -> None:
-        if self.path is None or not self._dirty:
-            return
-        now = time.monotonic()
-        if not force and now - self._last_write < self.interval:
-            return
-        with file_lock(self.path.with_name(self.path.name + ".lock")):
-            merged = self._read()  # another run's records written since we started
-            for name, e in self.mine.items():
-                theirs = merged.get(name)
-                if theirs is None or (theirs.get("finished") or 0) <= (e.get("finished") or 0):
-                    merged[name] = e
-            counts = {s: sum(e.get("status") == s for e in merged.values()) for s in STATUSES}
-            doc = {"format": MANIFEST_FORMAT, "cache": self.settings.cache_root,
-                   "settings": self.settings.token(), "updated": time.time(),
-                   "counts": counts, "shapes": merged}
-            with atomic_write(self.path, "w") as fh:
-                json.dump(doc, fh, indent=1, sort_keys=True)
-        # a huge manifest (1e5 shapes ≈ 30 MB) must not eat the driver's time: ≤ 10% of it
-        spent = time.monotonic() - now
-        self.interval = max(self.interval, 10 * spent)
-        self._last_write, self._dirty = time.monotonic(), False
-
-
-# --------------------------------------------------------------------------- clusters
-
-
-def local_client(n_workers: int | None = None, **cluster_kwargs: Any):
-    """A ``distributed.Client`` on a new ``LocalCluster``: ``n_workers`` processes (default
-    one per core), one thread each, one BLAS thread each; the scheduler's HTTP server (the
-    dashboard when bokeh is installed) on a random port, so clusters never clash.
-
-    Returns ``(client, cluster)``; close both when done.
-    """
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - distributed is a core dependency
-        raise ConfigError("a Dask scheduler needs the 'distributed' package: "
-                          "pip install 'dask[distributed]'") from exc
-    n = n_workers or _cpu_count()
-    blas = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-    kwargs: dict[str, Any] = dict(n_workers=n, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0", silence_logs=_dask_log_level(),
-                                  env=blas)
-    kwargs.update(cluster_kwargs)
-    cluster = LocalCluster(**kwargs)
-    return Client(cluster), cluster
-
-
-def _dask_log_level() -> int | bool:
-    """``LocalCluster(silence_logs=...)``: ERROR, unless the caller turned ``distributed``'s
-    logger to INFO or finer (``torch-awft -vv``), then Dask's own lines are shown."""
-    verbose = logging.getLogger("distributed").getEffectiveLevel() <= logging.INFO
-    return False if verbose and logging.getLogger().getEffectiveLevel() <= logging.INFO \
-        else logging.ERROR
-
-
-def _cpu_count() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
-@contextlib.contextmanager
-def connect(client: Any = "local", n_workers: int | None = None) -> Iterator[Any]:
-    """Yield the Dask client that ``client`` names, closing whatever this opened.
-
-    ``client`` is ``"serial"`` (yields ``None``: run in-process), ``"local"`` or ``None``
-    (a :func:`local_client` of ``n_workers`` processes), a scheduler address such as
-    ``"tcp://host:8786"``, or an existing ``distributed.Client`` (yielded as is, left open).
-    """
-    if client == "serial":
-        yield None
-        return
-    if client is None or client == "local":
-        c, cluster = local_client(n_workers)
-        with cluster, c:
-            yield c
-        return
-    if isinstance(client, str):
-        from distributed import Client
-
-        try:  # within distributed.comm.timeouts.connect (default 30 s)
-            c = Client(client)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ConfigError(f"scheduler {client}: unreachable "
-                              f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
-                              ) from None
-        with c:
-            yield c
-        return
-    yield client
-
-
 # --------------------------------------------------------------------------- driver
 
 
@@ -470,24 +244,6 @@ def _names(items: Sequence[str | os.PathLike | Mesh]) -> list[tuple[str, str | M
         seen.add(name)
         out.append((name, payload))
     return out
-
-
-def _file_stat(item: str | Mesh) -> dict[str, Any] | None:
-    """Size, mtime and SHA-256 of a mesh file (None for a Mesh or an unreadable path).
-
-    The hash catches an edit in place that keeps size and mtime (about 1 ms per MB).
-    """
-    if isinstance(item, Mesh):
-        return None
-    try:
-        h = hashlib.sha256()
-        with open(item, "rb") as fh:
-            st = os.fstat(fh.fileno())
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-    except OSError:
-        return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": h.hexdigest()}
 
 
 def precompute_collection(
@@ -559,7 +315,7 @@ def precompute_collection(
         manifest_path = Path(manifest)
     if verify not in ("full", "structure"):
         raise ConfigError(f"verify must be 'full' or 'structure', got {verify!r}")
-    book = _Manifest(manifest_path, settings, manifest_interval, verify)
+    book = Manifest(manifest_path, settings, manifest_interval, verify)
     named = _names(list(items))
     records: dict[str, ShapeRecord] = {}
     t_start = time.perf_counter()
@@ -588,7 +344,7 @@ def precompute_collection(
 
     todo: list[tuple[str, str | Mesh, dict[str, Any] | None]] = []
     for name, payload in named:
-        stat = _file_stat(payload)
+        stat = file_stat(payload)
         key = (cache_key(payload.vertices, payload.faces, settings.key_params())
                if isinstance(payload, Mesh) else None)
         e = book.reusable(name, stat, key, cache)

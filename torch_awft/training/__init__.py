@@ -1,5 +1,10 @@
-"""Training inside the package, so that an installed wheel can train: the triplet-head task
-(:mod:`torch_awft.training.triplet`) and the shared machinery of the training tasks
-(:mod:`torch_awft.training.common`: layered configs, resume checks, atomic checkpoints,
-metrics log, LR schedule).  The scripts in the repository's ``training/`` folder are thin
-wrappers over these modules."""
+"""Training inside the package, so that an installed wheel can train.
+
+The triplet-head task is :mod:`torch_awft.training.triplet` (the loop and the CLI, and the one
+import path of its public names), with its configuration (:mod:`.triplet_config`), data
+(:mod:`.triplet_data`), model and objective (:mod:`.triplet_model`) and validation
+(:mod:`.triplet_validation`).  Shared by every trainer: :mod:`torch_awft.training.common`
+(layered configs, atomic outputs, metrics log, LR schedule, cache folder, logging),
+:mod:`torch_awft.training.checkpoints` (the one ``load_checkpoint``, the resume check,
+generator states) and :mod:`torch_awft.training.distributed` (torchrun / DDP).  The scripts in
+the repository's ``training/`` folder are thin wrappers over these modules."""

@@ -23,9 +23,9 @@ from torch_awft.errors import ConfigError
 from torch_awft.geometry.config import read_yaml_mapping
 
 __all__ = [
-    "atomic_text", "atomic_torch", "attach_log_file", "console_logging", "descriptor_code_hash",
-    "layered_config", "lr_factor", "plain", "resolve_cache", "semantic_diff",
-    "write_metrics",
+    "atomic_npy", "atomic_text", "atomic_torch", "attach_log_file", "console_logging",
+    "descriptor_code_hash", "layered_config", "lr_factor", "plain", "resolve_cache",
+    "semantic_diff", "write_metrics",
 ]
 
 
@@ -157,6 +157,12 @@ def plain(obj: Any) -> Any:
 def atomic_text(path: Path, text: str) -> None:
     with atomic_write(path, "w") as fh:
         fh.write(text)
+
+
+def atomic_npy(path: Path, array: np.ndarray) -> None:
+    """``np.save`` of ``array`` to ``path`` (the exact name), atomically, without pickles."""
+    with atomic_write(path) as fh:  # a file object: np.save would append ".npy" to a name
+        np.save(fh, array, allow_pickle=False)
 
 
 def atomic_torch(path: Path, obj: Any) -> None:
