@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from torch_awft._validation import Interval, Options, validate
+from torch_awft._validation import Interval, Options, register, validate
 from torch_awft.spectral.operators import SpectralShape, laplacian_mask
 
 __all__ = [
@@ -255,3 +255,6 @@ def fmap_problem(
     mu = (weights.descriptor / total, weights.laplacian / (total * mask.sum()), w_c / total,
           w_o * scale / total)
     return replace(base, mu=mu)
+
+
+register("FmapWeights", WEIGHTS_CONSTRAINTS, lambda name, value: FmapWeights(**{name: value}))

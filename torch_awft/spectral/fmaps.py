@@ -53,13 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from torch_awft._validation import Interval, Options, Satisfies, register, validate
-from torch_awft.spectral.energy import (
-    EXACT_MAX_UNKNOWNS,
-    WEIGHTS_CONSTRAINTS,
-    FmapProblem,
-    FmapWeights,
-    fmap_problem,
-)
+from torch_awft.spectral.energy import FmapProblem, FmapWeights, fmap_problem
 from torch_awft.spectral.operators import (
     SpectralShape,
     descriptor_operators,
@@ -73,12 +67,10 @@ from torch_awft.spectral.pointmaps import fmap_from_point_map, nearest_rows, poi
 from torch_awft.spectral.zoomout import zoomout, zoomout_energy
 
 __all__ = [
-    "EXACT_MAX_UNKNOWNS",
     "FmapProblem",
     "FmapSettings",
     "FmapWeights",
     "SpectralShape",
-    "WEIGHTS_CONSTRAINTS",
     "descriptor_operators",
     "fmap_problem",
     "fmap_from_point_map",
@@ -173,6 +165,5 @@ def match_shapes(
     return (p2p, c_yx) if return_fmap else p2p
 
 
-register("FmapWeights", WEIGHTS_CONSTRAINTS, lambda name, value: FmapWeights(**{name: value}))
 register("FmapSettings", SETTINGS_CONSTRAINTS,
          lambda name, value: FmapSettings(**{name: value}))

@@ -129,7 +129,6 @@ from torch_awft.training.distributed import (
 from torch_awft.training.triplet_config import (
     _MODELS,
     _RESUME_FREE,
-    CONSTRAINTS,
     DEFAULTS,
     load_training_config,
 )
@@ -158,10 +157,8 @@ from torch_awft.training.triplet_validation import (
 # the loop and the command line are defined here; the other names are re-exported from the
 # modules above, so that ``torch_awft.training.triplet`` stays the trainer's one import path
 __all__ = [
-    "CHECKPOINT_FORMAT", "CONSTRAINTS", "DEFAULTS", "SINGLE_PROCESS", "DistContext", "ShapeData",
-    "TrainResult", "build_model", "build_parser", "dist_from_env", "init_distributed",
-    "load_checkpoint", "load_training_config", "main", "prepare_shapes", "train", "train_step",
-    "wrap_ddp",
+    "DEFAULTS", "DistContext", "ShapeData", "TrainResult", "dist_from_env", "init_distributed",
+    "load_checkpoint", "load_training_config", "main", "train", "train_step", "wrap_ddp",
 ]
 
 log = logging.getLogger("torch_awft.training")
