@@ -142,7 +142,7 @@ def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
     """
     from torch_awft.geometry.laplacian import lumped_mass
     from torch_awft.geometry.mesh import load_mesh
-    from torch_awft.geometry.precompute import stiffness_matrices
+    from torch_awft.geometry.precompute import announce_precompute, stiffness_matrices
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"status": "failed", "key": None, "n_vertices": None, "error": None}
@@ -158,6 +158,8 @@ def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
             if hit is not None:
                 out["status"] = "cached"
             else:
+                announce_precompute(mesh.source, mesh.n_vertices, len(settings.configs),
+                                    settings.k, "cache miss")
                 out["mass"] = lumped_mass(mesh.vertices, mesh.faces_oriented)
                 out["stiffness"] = stiffness_matrices(mesh, settings.configs, settings.frames,
                                                       settings.smoothing)
