@@ -88,12 +88,13 @@ def file_lock(path: str | os.PathLike) -> Iterator[None]:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-def remove_stale_temporaries(folder: str | os.PathLike, min_age: float = 2.0) -> int:
+def remove_stale_temporaries(folder: str | os.PathLike, min_age: float = 600.0) -> int:
     """Remove the temporary files of :func:`atomic_write` in ``folder`` whose writer is gone.
 
-    A temporary file is stale when nobody holds its lock (its writer was killed) and it is
-    older than ``min_age`` seconds (the instant between its creation and its locking).
-    Returns the number of files removed.
+    A temporary file is stale when nobody holds its lock (its writer was killed) and it was
+    last modified more than ``min_age`` seconds ago: the age covers the instant between its
+    creation and its locking, and writers of package versions that did not lock yet (a
+    shared cache may be used by both).  Returns the number of files removed.
     """
     if fcntl is None:  # pragma: no cover
         return 0

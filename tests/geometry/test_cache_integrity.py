@@ -109,8 +109,8 @@ def test_temporary_file_of_a_writer_killed_mid_write_is_removed_on_the_next_run(
     child.wait()
     (tmp,) = cache.glob(".*.tmp")
     assert not list(cache.glob("*.npz"))  # nothing half-written in place
-    old = time.time() - 10
-    os.utime(tmp, (old, old))  # as the next run finds it, some time later
+    old = time.time() - 3600
+    os.utime(tmp, (old, old))  # as the next run finds it, an hour later
     m = bumpy()
     b = precompute(m, k=6, cache=cache, **KW)  # the next run: sweeps, computes, writes
     assert not tmp.exists() and not list(cache.glob(".*.tmp"))
@@ -121,8 +121,10 @@ def test_temporary_file_of_a_writer_killed_mid_write_is_removed_on_the_next_run(
 def test_a_fresh_or_locked_temporary_file_is_not_removed(tmp_path):
     young = tmp_path / ".x.npz.abc.tmp"
     young.write_bytes(b"partial")
-    assert remove_stale_temporaries(tmp_path) == 0 and young.exists()  # < 2 s old
-    old = time.time() - 10
+    old = time.time() - 300
+    os.utime(young, (old, old))  # 5 min: maybe a writer of an older version, which did not lock
+    assert remove_stale_temporaries(tmp_path) == 0 and young.exists()
+    old = time.time() - 3600
     os.utime(young, (old, old))
     assert remove_stale_temporaries(tmp_path) == 1 and not young.exists()
 

@@ -11,8 +11,8 @@ for fewer, a request for more recomputes and replaces it.  Entries are written t
 file in the same folder and moved into place with :func:`os.replace`, so a reader never sees a
 half-written file and two processes writing the same entry both leave a valid one; under a
 lock of the folder, a writer with fewer eigenpairs than a valid entry already there keeps that
-entry (racing writers never lose pairs).  Temporary files of writers that were killed are
-removed the first time a process reads or writes the folder
+entry (racing writers never lose pairs).  Temporary files of writers that were killed
+(unlocked, 10 minutes old) are removed the first time a process reads or writes the folder
 (:func:`~torch_awft._atomic.remove_stale_temporaries`).
 
 Files are read with ``allow_pickle=False`` and checked for structure (names, shapes, dtypes,
