@@ -349,3 +349,19 @@ def test_unknown_choice_is_a_usage_error(work, capsys, argv):
     err = capsys.readouterr().err
     assert "Traceback" not in err and "invalid choice: 'sift'" in err
     assert _tree(work) == before
+
+
+@pytest.mark.parametrize("command, blocked", [
+    (["segment", "--segments", "3", "--runs", "2", "--preset", "hks"], "good.seg"),
+    (["saliency", "--method", "mean_curvature", "--k", "20"], "good_points.txt"),
+], ids=["segment", "saliency"])
+def test_one_unwritable_output_does_not_stop_the_others_segment_saliency(work, capsys,
+                                                                         meshes, command,
+                                                                         blocked):
+    _mesh(meshes, work / "meshes" / "other.ply", 3)
+    (work / "O" / blocked).mkdir(parents=True)
+    rc = main([command[0], "meshes/good.ply", "meshes/other.ply", *command[1:], "--out", "O"])
+    assert rc == 1
+    _assert_one_line(capsys.readouterr().err, blocked)
+    assert not list((work / "O" / blocked).iterdir())
+    assert (work / "O" / blocked.replace("good", "other")).is_file()
