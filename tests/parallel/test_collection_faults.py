@@ -39,7 +39,7 @@ def cluster():
     cluster.close()
 
 
-@pytest.mark.parametrize("repeat", range(4))
+@pytest.mark.parametrize("repeat", range(6))
 def test_identical_meshes_share_one_computation_and_are_both_served(cluster, tmp_path,
                                                                      repeat, meshes):
     """PSB 243/251: two byte-identical files (and a third copy) in one collection."""
