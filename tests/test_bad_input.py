@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -281,11 +282,20 @@ def _checkpoints(work: Path) -> None:
     (["--pipeline", "learned-fmap:missing.pt"], ("missing.pt", "not found")),
     (["--pipeline", "learned-fmap:corrupt.pt"], ("corrupt.pt", "cannot read")),
     (["--out", "afile"], ("--out", "afile", "is a file")),
+    (["--dataset", "meshes"], ("meshes", "gives no pairs", "1 shapes")),
+    (["--dataset", "two"], ("two", "no .vts correspondence file", "b")),
+    (["--manifest", "m.json"], ("--manifest needs --cache",)),
 ], ids=["dataset", "method", "head missing", "head corrupt", "head foreign",
-        "pipeline", "fmap missing", "fmap corrupt", "out is a file"])
+        "pipeline", "fmap missing", "fmap corrupt", "out is a file", "one shape",
+        "folder without vts",
+        "manifest without cache"])
 def test_evaluate_refuses_bad_names_and_checkpoints_before_computing(work, capsys, extra,
                                                                      needles):
     _checkpoints(work)
+    (work / "two").mkdir()
+    shutil.copyfile(work / "meshes" / "good.ply", work / "two" / "a.ply")
+    shutil.copyfile(work / "meshes" / "good.ply", work / "two" / "b.ply")
+    (work / "two" / "a.vts").write_text("1\n2\n")  # b has none
     before = _tree(work)
     argv = ["evaluate", "--methods", "hks", "--limit-pairs", "1", "--out", "R"]
     assert main([*argv, *extra]) == 2

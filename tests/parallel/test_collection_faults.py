@@ -221,3 +221,18 @@ def test_cli_describe_with_scheduler_none_honours_the_manifest(tmp_path, capsys,
     for p in paths:
         np.testing.assert_array_equal(np.load(tmp_path / "O" / f"{Path(p).stem}.npy"),
                                       first[p])
+
+
+def test_cli_evaluate_with_scheduler_none_honours_the_manifest(tmp_path, capsys, meshes):
+    from torch_awft.cli.main import main
+
+    for i in range(2):
+        _write(meshes, tmp_path / "ds" / f"s{i}.ply", i, subdivisions=3)
+        (tmp_path / "ds" / f"s{i}.vts").write_text("\n".join(map(str, range(1, 643))) + "\n")
+    manifest = tmp_path / "run.json"
+    argv = ["evaluate", "--dataset", str(tmp_path / "ds"), "--methods", "hks",
+            "--limit-pairs", "1", "--geodesic", "dijkstra", "--cache", str(tmp_path / "cache"),
+            "--out", str(tmp_path / "R"), "--scheduler", "none", "--manifest", str(manifest)]
+    assert main(argv) == 0, capsys.readouterr().err
+    assert json.loads(manifest.read_text())["counts"] == {"done": 2, "cached": 0, "failed": 0}
+    assert "bases (aligned frames): 2 shapes: 2 computed" in capsys.readouterr().err

@@ -50,6 +50,17 @@ def _add_scheduler_args(p: argparse.ArgumentParser) -> None:
                                       "CACHE/manifest-<settings hash>.json)")
 
 
+def _check_cache_option(args: argparse.Namespace) -> None:
+    """Before any work: ``--cache`` a writable folder; ``--manifest`` only with a cache."""
+    from torch_awft._outputs import check_writable_folder
+    from torch_awft.errors import ConfigError
+
+    if args.cache:
+        check_writable_folder(args.cache, "--cache")
+    elif getattr(args, "manifest", None):
+        raise ConfigError("--manifest needs --cache (it records the cache's entries)")
+
+
 def _scheduler(args: argparse.Namespace, n_shapes: int, have_cache: bool) -> str:
     """'none', 'local' or a scheduler address, from ``--scheduler`` (see SCHEDULER_HELP)."""
     from torch_awft.errors import ConfigError
@@ -137,16 +148,9 @@ def cmd_precompute(args: argparse.Namespace) -> int:
 
     _read_mesh_list(args)
     cfg = _config(args)
-    if args.cache:
-        from torch_awft._outputs import check_writable_folder
-
-        check_writable_folder(args.cache, "--cache")
+    _check_cache_option(args)
     cache = BasesCache(args.cache, dtype=cfg.cache_dtype) if args.cache else None
     if cache is None:
-        if args.manifest:
-            from torch_awft.errors import ConfigError
-
-            raise ConfigError("--manifest needs --cache (it records the cache's entries)")
         log.warning("no --cache given: results are computed and discarded")
 
     mode = _scheduler(args, len(args.meshes), cache is not None)
@@ -214,16 +218,13 @@ def cmd_describe(args: argparse.Namespace) -> int:
     from torch_awft._outputs import plan_outputs
 
     _read_mesh_list(args)
-    stems = plan_outputs(args.meshes, args.out, args.cache)  # before computing anything
+    _check_cache_option(args)
+    stems = plan_outputs(args.meshes, args.out)  # before computing anything
     out = Path(args.out).expanduser().absolute()
     args.meshes = list(stems)
     mode = _scheduler(args, len(args.meshes), args.cache is not None)
     if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
         return _describe_distributed(args, mode, stems)
-    if args.manifest:
-        from torch_awft.errors import ConfigError
-
-        raise ConfigError("--manifest needs --cache (it records the cache's entries)")
 
     def work(path: str) -> str:
         return describe_one(path, args.preset, args.frames, args.cache, str(out), args.jobs,
@@ -317,8 +318,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from torch_awft.apps.correspondence import check_evaluation, make_dataset, run_evaluation
 
     check_writable_folder(args.out, "--out")  # every check before anything is computed
-    if args.cache:
-        check_writable_folder(args.cache, "--cache")
+    _check_cache_option(args)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     check_evaluation(methods, args.pipeline)
     ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
@@ -327,9 +327,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         pairs = pairs[: args.limit_pairs]
     frames = [f.strip() for f in args.frames.split(",")]
     t = time.perf_counter()
+    if not pairs:
+        from torch_awft.errors import ConfigError
+
+        raise ConfigError(f"{args.dataset}: protocol {args.protocol!r} gives no pairs "
+                          f"({len(ds)} shapes)")
     used = sorted({i for p in pairs for i in p})
+    if hasattr(ds, "has_vts") and not all(ds.has_vts(i) for i in used):  # a MeshFolder
+        from torch_awft.errors import ConfigError
+
+        lacking = [ds.names[i] for i in used if not ds.has_vts(i)]
+        shown = ", ".join(lacking[:3]) + (", ..." if len(lacking) > 3 else "")
+        raise ConfigError(f"{args.dataset}: no .vts correspondence file for {len(lacking)} "
+                          f"shape(s) ({shown}); evaluation needs ground truth")
     mode = _scheduler(args, len(used), args.cache is not None)
-    if mode != "none":
+    if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
         _evaluate_bases(args, mode, ds, used, methods, frames)
     from torch_awft.spectral.fmaps import FmapSettings
 
@@ -346,7 +358,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _evaluate_bases(args, mode: str, ds, used: list[int], methods: list[str],
                     frames: list[str]) -> None:
-    """Precompute the bases the evaluation will read, over Dask, into ``--cache``.
+    """Precompute the bases the evaluation will read into ``--cache``, as a collection (its
+    manifest; over Dask, or in this process with ``--scheduler none``).
 
     The evaluation itself (descriptors, geodesics, matching) then runs as before and finds
     every shape's bases in the cache.
@@ -362,11 +375,11 @@ def _evaluate_bases(args, mode: str, ds, used: list[int], methods: list[str],
     modes = frames if any(m.startswith("awft") for m in methods) else frames[:1]
     from torch_awft.parallel.collection import connect
 
-    with connect(mode, args.workers) as client:
+    with connect("serial" if mode == "none" else mode, args.workers) as client:
         for fr in modes:
             cfg = preset_config("paper-awft", fr)
             report = _collection(args, meshes, cfg, BasesCache(args.cache, cfg.cache_dtype),
-                                 client, label="evaluate")
+                                 client or "serial", label="evaluate")
             if not args.quiet:
                 print(f"bases ({fr} frames): {report.summary()}", file=sys.stderr)
             if report.failed:

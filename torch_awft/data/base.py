@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
 from torch_awft._atomic import atomic_write
-from torch_awft.errors import TorchAWFTError
+from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.cache import BasesCache
 from torch_awft.geometry.config import PrecomputeConfig
@@ -286,14 +286,14 @@ def make_pair(x: ShapeSample, y: ShapeSample) -> ShapePair:
 
     Raises
     ------
-    ValueError
+    ConfigError (a ValueError)
         A sample has no ``vts`` or the row counts differ.
     """
     if x.vts is None or y.vts is None:
         missing = x.name if x.vts is None else y.name
-        raise ValueError(f"{missing}: no correspondence rows (vts); cannot form a pair")
+        raise ConfigError(f"{missing}: no correspondence rows (vts); cannot form a pair")
     if x.vts.shape != y.vts.shape:
-        raise ValueError(
+        raise ConfigError(
             f"{x.name} has {x.vts.shape[0]} correspondence rows, {y.name} has "
             f"{y.vts.shape[0]}; they must refer to the same reference points"
         )

@@ -91,6 +91,10 @@ class MeshFolder(ShapeDataset):
         """Mesh file of shape ``idx``."""
         return self._files[self._index(idx)]
 
+    def has_vts(self, idx: int | str) -> bool:
+        """Whether shape ``idx`` has a ``.vts`` correspondence file (without loading it)."""
+        return self.use_vts and self._find(self.path(idx), ".vts") is not None
+
     def _find(self, mesh_path: Path, suffix: str) -> Path | None:
         for cand in (
             mesh_path.with_suffix(suffix),
