@@ -5,8 +5,9 @@ The one rule every command that writes one set of files per mesh follows (``desc
 
 * :func:`check_writable_folder` — ``--out`` / ``--cache`` must be a folder this process can
   write (or creatable as one): a file in the way, a read-only location or a virtual file
-  system (``/proc``, ``/sys``, ``/dev``) is a one-line :class:`~torch_awft.errors.OutputError`
-  before anything is computed; nothing is created by the check.
+  system (``/proc``, ``/sys``, ``/dev`` but ``/dev/shm``) is a one-line
+  :class:`~torch_awft.errors.OutputError` before anything is computed; the check creates
+  nothing.
 * :func:`output_names` — a mesh's outputs are named by its stem (``OUT/<stem>...``); when two
   meshes of one run share a stem (``S1/s.off S2/s.off``), every mesh of the run is named by
   its path relative to the meshes' common folder instead (``OUT/S1/s...``, ``OUT/S2/s...``);
@@ -34,7 +35,8 @@ __all__ = ["check_writable_folder", "failure_line", "output_file", "output_names
            "plan_outputs"]
 
 log = logging.getLogger(__name__)
-_VIRTUAL = ("/proc", "/sys", "/dev")
+_VIRTUAL = ("/proc", "/sys", "/dev")  # kernel file systems, not for results ...
+_TMPFS = ("/dev/shm",)  # ... except the shared-memory tmpfs
 
 
 def check_writable_folder(path: str | os.PathLike, option: str = "--out") -> Path:
@@ -45,7 +47,10 @@ def check_writable_folder(path: str | os.PathLike, option: str = "--out") -> Pat
     """
     p = Path(path).expanduser().absolute()
     where = f"{option} {path}"
-    if any(p == Path(v) or Path(v) in p.parents for v in _VIRTUAL):
+    def under(roots: tuple[str, ...]) -> bool:
+        return any(p == Path(r) or Path(r) in p.parents for r in roots)
+
+    if under(_VIRTUAL) and not under(_TMPFS):
         raise OutputError(f"{where}: on a virtual file system ({p.parts[1]}), not writable")
     q = p
     try:
