@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -281,11 +282,20 @@ def _checkpoints(work: Path) -> None:
     (["--pipeline", "learned-fmap:missing.pt"], ("missing.pt", "not found")),
     (["--pipeline", "learned-fmap:corrupt.pt"], ("corrupt.pt", "cannot read")),
     (["--out", "afile"], ("--out", "afile", "is a file")),
+    (["--dataset", "meshes"], ("meshes", "gives no pairs", "1 shapes")),
+    (["--dataset", "two"], ("two", "no .vts correspondence file", "b")),
+    (["--manifest", "m.json"], ("--manifest needs --cache",)),
 ], ids=["dataset", "method", "head missing", "head corrupt", "head foreign",
-        "pipeline", "fmap missing", "fmap corrupt", "out is a file"])
+        "pipeline", "fmap missing", "fmap corrupt", "out is a file", "one shape",
+        "folder without vts",
+        "manifest without cache"])
 def test_evaluate_refuses_bad_names_and_checkpoints_before_computing(work, capsys, extra,
                                                                      needles):
     _checkpoints(work)
+    (work / "two").mkdir()
+    shutil.copyfile(work / "meshes" / "good.ply", work / "two" / "a.ply")
+    shutil.copyfile(work / "meshes" / "good.ply", work / "two" / "b.ply")
+    (work / "two" / "a.vts").write_text("1\n2\n")  # b has none
     before = _tree(work)
     argv = ["evaluate", "--methods", "hks", "--limit-pairs", "1", "--out", "R"]
     assert main([*argv, *extra]) == 2
@@ -349,3 +359,19 @@ def test_unknown_choice_is_a_usage_error(work, capsys, argv):
     err = capsys.readouterr().err
     assert "Traceback" not in err and "invalid choice: 'sift'" in err
     assert _tree(work) == before
+
+
+@pytest.mark.parametrize("command, blocked", [
+    (["segment", "--segments", "3", "--runs", "2", "--preset", "hks"], "good.seg"),
+    (["saliency", "--method", "mean_curvature", "--k", "20"], "good_points.txt"),
+], ids=["segment", "saliency"])
+def test_one_unwritable_output_does_not_stop_the_others_segment_saliency(work, capsys,
+                                                                         meshes, command,
+                                                                         blocked):
+    _mesh(meshes, work / "meshes" / "other.ply", 3)
+    (work / "O" / blocked).mkdir(parents=True)
+    rc = main([command[0], "meshes/good.ply", "meshes/other.ply", *command[1:], "--out", "O"])
+    assert rc == 1
+    _assert_one_line(capsys.readouterr().err, blocked)
+    assert not list((work / "O" / blocked).iterdir())
+    assert (work / "O" / blocked.replace("good", "other")).is_file()
