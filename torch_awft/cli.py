@@ -438,7 +438,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "
-                        "fmap+orient+zoomout, learned-fmap:CKPT; non-nn rows are "
+                        "fmap+orient+zoomout, learned-fmap[+zoomout]:CKPT (a file or a shipped "
+                        "model name, e.g. faust_r); non-nn rows are "
                         "<method>+<pipeline> with geodesic metrics only")
     p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
     p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")

@@ -23,9 +23,11 @@ Pipelines (how descriptors become a vertex map X -> Y, :func:`run_evaluation`)
     optionally refined by ZoomOut (:mod:`torch_awft.fmaps`, ``FmapSettings``);
     ``fmap+orient``, ``fmap+orient+zoomout`` add the orientation term of Ren et al. 2018.
     Reported as ``<method>+fmap`` etc.; geodesic metrics only (no CMC / ROC).
-``learned-fmap:PATH``
-    A learned functional-map network (``torch_awft.fmap_net``) on its own descriptor method,
-    reported as ``<method>+learned-fmap``.
+``learned-fmap:CKPT``, ``learned-fmap+zoomout:CKPT``
+    A trained deep functional-map model (:mod:`torch_awft.fmap_net`; ``CKPT`` a checkpoint
+    file or a shipped model name such as ``faust_r``): the point map from its features,
+    optionally refined by ZoomOut.  The model computes its own inputs; reported as
+    ``<input>+learned-fmap`` / ``<input>+learned-fmap+zoomout``.
 """
 
 from __future__ import annotations
@@ -53,7 +55,8 @@ BASE_METHODS = {
 
 
 #: Pipeline names accepted by :func:`run_evaluation` (``learned-fmap`` takes ``:CHECKPOINT``).
-PIPELINES = ("nn", "fmap", "fmap+zoomout", "fmap+orient", "fmap+orient+zoomout", "learned-fmap")
+PIPELINES = ("nn", "fmap", "fmap+zoomout", "fmap+orient", "fmap+orient+zoomout", "learned-fmap",
+             "learned-fmap+zoomout")
 
 
 def parse_pipelines(pipeline: str | Sequence[str]) -> list[str]:
@@ -66,10 +69,10 @@ def parse_pipelines(pipeline: str | Sequence[str]) -> list[str]:
             continue
         base = p.split(":", 1)[0]
         if base not in PIPELINES:
-            raise ValueError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-1])} "
-                             "or learned-fmap:CHECKPOINT")
-        if base == "learned-fmap" and ":" not in p:
-            raise ValueError("pipeline learned-fmap needs a checkpoint: learned-fmap:PATH")
+            raise ValueError(f"unknown pipeline {p!r}; choose from {', '.join(PIPELINES[:-2])} "
+                             "or learned-fmap[+zoomout]:CHECKPOINT")
+        if base.startswith("learned-fmap") and ":" not in p:
+            raise ValueError(f"pipeline {base} needs a checkpoint: {base}:PATH")
         if p not in out:
             out.append(p)
     if not out:
@@ -242,7 +245,7 @@ def run_evaluation(
     ``pipeline`` (a comma list or a sequence, see :data:`PIPELINES`) says how descriptors
     become a map: ``nn`` rows keep the method's name, the others are reported as
     ``<method>+<pipeline>`` (``awft+fmap+zoomout``) with the geodesic metrics only;
-    ``learned-fmap:PATH`` evaluates the checkpoint on its own descriptor method.
+    ``learned-fmap[+zoomout]:CKPT`` evaluates a trained model (it computes its own inputs).
     ``fmap_settings`` is a :class:`~torch_awft.fmaps.FmapSettings` (its defaults when None).
 
     Writes ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md``, ``timing.json``
@@ -255,16 +258,14 @@ def run_evaluation(
     learned = {p: _load_fmap_model(p.split(":", 1)[1]) for p in pipes
                if p.startswith("learned-fmap")}
     methods = list(methods)
-    extra = [m.method for m in learned.values() if m.method not in methods]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     used = sorted({i for p in index_pairs for i in p})
     samples = {i: dataset[i] for i in used}
     t0 = time.perf_counter()
     descriptors: dict[str, dict[str, np.ndarray]] = {}
-    all_methods = methods + extra
-    iso = [m for m in all_methods if not m.startswith("awft")]
-    aniso = [m for m in all_methods if m.startswith("awft")]
+    iso = [m for m in methods if not m.startswith("awft")]
+    aniso = [m for m in methods if m.startswith("awft")]
     for k, fr in enumerate(frames):
         todo = aniso + (iso if k == 0 else [])
         if not todo:
@@ -292,7 +293,7 @@ def run_evaluation(
         bases = {samples[i].name: _isotropic_bases(samples[i], frames[0], cache) for i in used}
         meshes = {samples[i].name: samples[i].mesh for i in used}
         maps, clocks = _map_sources(map_pipes, descriptors, methods, learned, bases, meshes,
-                                    fmap_settings)
+                                    fmap_settings, cache)
         records += evaluate_maps(maps, pairs, progress=progress).records
         n = max(len(pairs), 1)
         timing["map_s_per_pair"] = {m: round(c[0] / n, 3) for m, c in clocks.items()}
@@ -335,21 +336,12 @@ def _isotropic_bases(sample: Any, frames: str, cache: Any):
 
 
 def _load_fmap_model(path: str):
-    try:
-        from torch_awft.fmap_net import load_fmap_checkpoint
-    except ImportError as exc:
-        raise ValueError("pipeline learned-fmap needs torch_awft.fmap_net (the learned "
-                         f"functional-map network), which is not available: {exc}") from exc
-    if not Path(path).is_file():
-        raise ValueError(f"learned-fmap: checkpoint {path} not found")
-    model = load_fmap_checkpoint(path)
-    if getattr(model, "method", None) not in BASE_METHODS:
-        raise ValueError(f"{path}: the checkpoint's descriptor method "
-                         f"{getattr(model, 'method', None)!r} is not one of {sorted(BASE_METHODS)}")
-    return model
+    from torch_awft.fmap_net import load_fmap_checkpoint
+
+    return load_fmap_checkpoint(path)  # a one-line TorchAWFTError for a bad file or name
 
 
-def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
+def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, cache=None):
     """``({label: callable(Pair) -> (n_x,) map}, {label: [seconds]})`` for the map pipelines.
 
     Per-shape spectral quantities (projected descriptors, commutativity and orientation
@@ -394,21 +386,27 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings):
     method_labels = {m.split(":", 1)[0] for m in methods}
     for pipe in pipes:
         if pipe.startswith("learned-fmap"):
+            base, ckpt = pipe.split(":", 1)
             model = learned[pipe]
-            # with several frames modes the descriptors are keyed "awft[aligned]", ...
-            desc_name = next(n for n in descriptors if n.split("[", 1)[0] == model.method)
+            zoom = base.endswith("+zoomout")
+            inputs: dict[str, Any] = {}  # per shape, shared by the pairs
 
-            def learned_fn(pair, model=model, desc_name=desc_name):
-                from torch_awft.fmap_net import learned_point_map
+            def learned_fn(pair, model=model, zoom=zoom, inputs=inputs):
+                from torch_awft.fmap_net import predict_shapes, shape_for_mesh
 
-                d = descriptors[desc_name]
-                p2p = learned_point_map(model, d[pair.x], d[pair.y], bases[pair.x], bases[pair.y])
-                return np.asarray(p2p, dtype=np.int64)
+                for name in (pair.x, pair.y):
+                    if name not in inputs:
+                        inputs[name] = shape_for_mesh(model, meshes[name], cache=cache,
+                                                      name=name)
+                p2p, _ = predict_shapes(model, inputs[pair.x], inputs[pair.y], zoomout=zoom,
+                                        zoomout_to=settings.zoomout_to,
+                                        zoomout_step=settings.zoomout_step)
+                return p2p
 
-            label = f"{desc_name}+learned-fmap"
-            if sum(p.startswith("learned-fmap") for p in pipes) > 1:  # tell checkpoints apart
-                ckpt = Path(pipe.split(":", 1)[1])
-                label += f"[{ckpt.parent.name}/{ckpt.stem}]"
+            label = f"{model.method}+{base}"
+            if len({p.split(":", 1)[1] for p in pipes if p.startswith("learned-fmap")}) > 1:
+                c = Path(ckpt)
+                label += f"[{c.parent.name}/{c.stem}]" if c.suffix else f"[{ckpt}]"
             timed(label, learned_fn)
             continue
         tokens = set(pipe.split("+")[1:])

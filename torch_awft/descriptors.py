@@ -33,6 +33,11 @@ Presets
 ``hks``, ``wks``, ``gps``
     Heat and wave kernel signatures (protocols §3.4 defaults, unit-area) and the Global Point
     Signature (d = 20, protocols §1.1(a)) on the isotropic basis.
+``wks128``, ``hks16``
+    The same signatures with 128 energies (ULRSSM's DiffusionNet input) and 16 times.
+``paper-awft80-eq``
+    ``paper-awft80`` computed with the paper's formula, Eqs. (10)–(12): no division of the
+    translated windows by their norms (spec §12 item 6; ``window_norm=False``).
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ __all__ = [
     "compute_descriptor",
     "gps",
     "preset_config",
+    "preset_functions",
     "preset_layer",
 ]
 
@@ -81,6 +87,9 @@ class DescriptorPreset:
     mode : "twp", "abs", "squared" or "coeffs"
     n_freq : frequencies kept for coefficient modes (None = all k)
     normalize : divide each channel by its L2 norm over vertices
+    window_norm : divide each translated window by its norm (the authors' code); False is
+        the paper's Eq. (10)
+    n_out : channels of an ``hks`` / ``wks`` signature (times / energies; None: 100)
     """
 
     name: str
@@ -92,6 +101,8 @@ class DescriptorPreset:
     mode: str = "twp"
     n_freq: int | None = None
     normalize: bool = True
+    window_norm: bool = True
+    n_out: int | None = None
 
     @property
     def operators(self) -> list[tuple[float, float]]:
@@ -130,6 +141,10 @@ PRESETS: dict[str, DescriptorPreset] = {
         DescriptorPreset("hks", kind="hks", k=200),
         DescriptorPreset("wks", kind="wks", k=200),
         DescriptorPreset("gps", kind="gps", k=200),
+        DescriptorPreset("wks128", kind="wks", k=200, n_out=128),
+        DescriptorPreset("hks16", kind="hks", k=200, n_out=16),
+        DescriptorPreset("paper-awft80-eq", slots=tuple(_MATCHING_SLOTS_DEG[2:]),
+                         functions=_AWFT_FUNCS, taus=(0.002, 0.05), window_norm=False),
     ]
 }
 
@@ -156,8 +171,11 @@ def _preset(preset: str | DescriptorPreset) -> DescriptorPreset:
         raise ConfigError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}") from None
 
 
-def _functions(p: DescriptorPreset, mesh: Mesh, bases: SpectralBases, frames: str) -> np.ndarray:
-    """Input functions (N, F) float64 from the isotropic basis and raw-face curvature (§9)."""
+def preset_functions(preset: str | DescriptorPreset, mesh: Mesh, bases: SpectralBases,
+                     frames: str = "aligned") -> np.ndarray:
+    """Input functions (N, F) float64 of a transform preset, in its order, from the
+    isotropic basis and raw-face curvature (§9)."""
+    p = _preset(preset)
     evals, evecs = bases.basis(0.0, 0.0)
     evecs = np.asarray(evecs, np.float64)
     need_curv = any(f in ("ShapeIndex", "Cmean", "Cgauss", "logH") for f in p.functions)
@@ -234,7 +252,7 @@ def compute_descriptor(
     if p.kind != "transform":
         return _spectral_signature(p, bases)
 
-    f = _functions(p, mesh, bases, frames)
+    f = preset_functions(p, mesh, bases, frames)
     layer = preset_layer(p).to(device=device, dtype=dtype)
     with torch.no_grad():
         out = layer(torch.as_tensor(f, dtype=dtype, device=device), bases)
@@ -248,8 +266,9 @@ def compute_descriptor(
     return out.to(torch.float64).cpu().numpy(), _names(p, n_freq)
 
 
-def preset_layer(preset: str | DescriptorPreset) -> AWFTLayer:
-    """The untrained :class:`~torch_awft.layer.AWFTLayer` that computes a transform preset.
+def preset_layer(preset: str | DescriptorPreset, *, learn_tau: bool = False) -> AWFTLayer:
+    """The untrained :class:`~torch_awft.layer.AWFTLayer` that computes a transform preset
+    (with ``learn_tau``: the same layer with learnable window scales, initialised there).
 
     Coefficient presets with ``n_freq`` are normalised after slicing, so the layer itself
     is built without normalisation for them.
@@ -264,16 +283,19 @@ def preset_layer(preset: str | DescriptorPreset) -> AWFTLayer:
         normalize=p.normalize and p.mode == "twp",
         operators=[(a, math.radians(t)) for a, t in p.slots],
         function_names=list(p.functions),
+        window_norm=p.window_norm,
+        learn_tau=learn_tau,
     )
 
 
 def _spectral_signature(p: DescriptorPreset, bases: SpectralBases) -> tuple[np.ndarray, list]:
     evals, evecs = bases.basis(0.0, 0.0)
     evecs = np.asarray(evecs, np.float64)
+    n_out = {} if p.n_out is None else {"n_times" if p.kind == "hks" else "n_energies": p.n_out}
     if p.kind == "hks":
-        d = fn.hks(evals, evecs, mass=bases.mass)
+        d = fn.hks(evals, evecs, mass=bases.mass, **n_out)
     elif p.kind == "wks":
-        d = fn.wks(evals, evecs, mass=bases.mass)
+        d = fn.wks(evals, evecs, mass=bases.mass, **n_out)
     elif p.kind == "gps":
         d = gps(evals, evecs, bases.mass)
     else:

@@ -306,6 +306,9 @@ class AWFTLayer(nn.Module):
         Bound on the elements of each chunk's largest temporary.
     checkpoint : bool, default False
         Recompute chunks during backward instead of storing them.
+    window_norm : bool, default True
+        Divide each translated window by its norm (the authors' code). ``False`` computes the
+        paper's formula, Eqs. (10)–(12), without that per-vertex normalisation (spec §12.6).
 
     Shapes
     ------
@@ -337,6 +340,7 @@ class AWFTLayer(nn.Module):
         chunk_size: int | None = None,
         max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
         checkpoint: bool = False,
+        window_norm: bool = True,
     ) -> None:
         super().__init__()
         taus_t = torch.as_tensor(taus, dtype=torch.float64).reshape(-1)
@@ -374,6 +378,7 @@ class AWFTLayer(nn.Module):
         self.chunk_size = chunk_size
         self.max_chunk_elements = int(max_chunk_elements)
         self.checkpoint = bool(checkpoint)
+        self.window_norm = bool(window_norm)
         self._init_taus = taus_t.clone()
         self._seen_configs: list[OperatorConfig] | None = None
         self._seen_n_functions: int | None = None
@@ -474,6 +479,7 @@ class AWFTLayer(nn.Module):
             f"taus={self._init_taus.tolist()}, n_eig={self.n_eig}, output={self.output!r}, "
             f"normalize={self.normalize}, operators={ops}, freq0={self.freq0}, "
             f"learn_tau={self.learn_tau}, window={self.window!r}"
+            + ("" if self.window_norm else ", window_norm=False")
         )
 
     # -- forward ---------------------------------------------------------------------------
@@ -605,6 +611,7 @@ class AWFTLayer(nn.Module):
             chunk_size=self.chunk_size,
             max_chunk_elements=self.max_chunk_elements,
             checkpoint=self.checkpoint,
+            window_norm=self.window_norm,
         )
         if self.output == "twp":
             out = total_weighted_power(

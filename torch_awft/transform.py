@@ -340,7 +340,8 @@ def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None)
     return g * scale
 
 
-def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> Tensor:
+def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None,
+                  window_norm: bool = True) -> Tensor:
     """``ρ / c_j`` with ``c_j = (Σ_k ĝ_k² Φ_jk²)^{1/2}`` (0 where c_j = 0), in float64.
 
     Parameters
@@ -348,6 +349,8 @@ def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> T
     evecs : Tensor of shape (B, O, n, K)
     window : Tensor of shape (B, O, T, K)
     rho : Tensor of shape (B,), optional
+    window_norm : divide by ``c_j`` (the authors' code, spec §10 step 3); ``False`` gives
+        the paper's Eq. (10), ``ρ`` alone (still 0 where ``c_j = 0``, i.e. padded vertices)
 
     Returns
     -------
@@ -357,6 +360,8 @@ def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> T
     c2 = phi2 @ window.to(torch.float64).square().transpose(-1, -2)  # (B, O, n, T)
     c, pos = _safe_sqrt(c2)
     num = torch.ones_like(c) if rho is None else rho.to(torch.float64)[:, None, None, None]
+    if not window_norm:
+        return torch.where(pos, num.expand_as(c), torch.zeros_like(c))
     return torch.where(pos, num / c, torch.zeros_like(c))
 
 
@@ -396,6 +401,7 @@ def _coefficient_blocks(
     chunk_size: int | None,
     max_chunk_elements: int,
     checkpoint: bool,
+    window_norm: bool = True,
 ) -> Tensor:
     """``fn(y, scale)`` over vertex chunks (and batch groups), concatenated.
 
@@ -414,7 +420,7 @@ def _coefficient_blocks(
 
     def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor) -> Tensor:
         y = (phi @ rhs).reshape(phi.shape[0], o, phi.shape[2], t, nf, k)
-        scale = vertex_scales(phi, window, rho)[..., None] * m[:, :, None]  # (g, O, n, T, F)
+        scale = vertex_scales(phi, window, rho, window_norm)[..., None] * m[:, :, None]
         return fn(y, scale)
 
     out = []
@@ -495,6 +501,7 @@ def awft_coefficients(
     chunk_size: int | None = None,
     max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     checkpoint: bool = False,
+    window_norm: bool = True,
 ) -> Tensor:
     """Windowed Fourier coefficients ``S[b,o,t,f,j,k] = ρ ⟨f φ_k, g_{t,j}⟩_A`` (spec §10 step 4).
 
@@ -519,6 +526,10 @@ def awft_coefficients(
     checkpoint : bool
         Recompute each chunk in the backward pass instead of storing it (bounded memory when
         differentiating).
+    window_norm : bool
+        Divide every translated window by its norm ``c_j`` (default, the authors' code);
+        ``False`` is the paper's formula, Eqs. (10)–(12), without that normalisation
+        (spec §12 item 6).
 
     Returns
     -------
@@ -536,7 +547,7 @@ def awft_coefficients(
 
     s = _coefficient_blocks(evecs, window, rho, cflat, scale, vertex_dim=4, mask=mask,
                             chunk_size=chunk_size, max_chunk_elements=max_chunk_elements,
-                            checkpoint=checkpoint)
+                            checkpoint=checkpoint, window_norm=window_norm)
     if mask is not None:
         s = s * mask[:, None, None, None, :, None].to(s.dtype)
     return s[0] if squeeze else s
@@ -584,6 +595,7 @@ def total_weighted_power(
     chunk_size: int | None = None,
     max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     checkpoint: bool = False,
+    window_norm: bool = True,
 ) -> Tensor:
     """AWFT descriptor: total weighted power of the windowed Fourier coefficients (spec §10–§11).
 
@@ -598,6 +610,8 @@ def total_weighted_power(
     normalize : bool
         Divide each channel by its L2 norm over vertices (the authors' final step, spec §10.6),
         accumulated in float64; zero channels stay zero.
+    window_norm : bool
+        As in :func:`awft_coefficients` (``False``: the paper's Eq. 10–12).
 
     Returns
     -------
@@ -625,7 +639,7 @@ def total_weighted_power(
 
     p = _coefficient_blocks(evecs, window, rho, cflat, reduce, vertex_dim=1, mask=mask,
                             chunk_size=chunk_size, max_chunk_elements=max_chunk_elements,
-                            checkpoint=checkpoint)
+                            checkpoint=checkpoint, window_norm=window_norm)
     p = p.reshape(b, n, t * o * nf)
     if mask is not None:
         p = p * mask[:, :, None].to(p.dtype)

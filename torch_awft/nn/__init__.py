@@ -1,0 +1,1 @@
+"""Learning layer (torch modules)."""
