@@ -1,8 +1,9 @@
-"""The learned functional-map network: the fmap layer (gradcheck, known answers), ground truth,
-a tiny synthetic training run with checkpoint/resume, and the point-map interface.
+"""The deep functional-map model: the fmap layer (gradcheck, known answers), ground truth,
+the coupling loss, a tiny synthetic training run with checkpoint/resume, the inference
+contract (:func:`load_fmap_checkpoint`, :func:`predict_map`) and its errors.
 
-Training tests use 4 SyntheticHumans at 602 vertices whose bases and descriptors are computed
-once per module into a temporary cache (about 10-15 s on the loaded 2-core machine).
+Training tests use 4 SyntheticHumans at 602 vertices whose bases and inputs are computed
+once per module into a temporary cache (about 20 s on the loaded 2-core machine).
 """
 
 from __future__ import annotations
@@ -19,20 +20,21 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from torch_awft.bases import OperatorConfig, SpectralBases  # noqa: E402
 from torch_awft.errors import ConfigError, TorchAWFTError  # noqa: E402
 from torch_awft.fmap_net import (  # noqa: E402
     FmapNet,
     FunctionalMapLayer,
+    coupling_loss,
+    feature_point_map,
     fmap_mask,
     fmap_unsupervised_loss,
     ground_truth_fmap,
-    learned_point_map,
     load_fmap_checkpoint,
     point_map_from_fmap,
+    predict_map,
     regularized_fmap,
 )
-from training import train_fmap as T  # noqa: E402
+from torch_awft.training import fmap as T  # noqa: E402
 
 _SYNTHETIC_CONFIG = ROOT / "configs" / "train_fmap_synthetic.yaml"
 
@@ -141,21 +143,22 @@ def test_unsupervised_loss_is_zero_for_a_commuting_isometry():
     assert float(loss_rot) > 0
 
 
-def _spectral_bases(n: int, k: int, seed: int) -> SpectralBases:
-    evecs, evals, mass = _basis(n, k, seed)
-    return SpectralBases(mass.numpy(), float(mass.sum()), [OperatorConfig(0.0, 0.0)],
-                         evals.numpy()[None], evecs.numpy()[None].astype(np.float32))
-
-
-def test_learned_point_map_on_identical_shapes_is_the_identity():
-    torch.manual_seed(0)
-    net = FmapNet(12, out_channels=16, width=16, n_blocks=1, k=8, k_diffusion=12)
-    bases = _spectral_bases(80, 12, 9)
-    desc = np.random.default_rng(0).random((80, 12))
-    net.fit_normalization(torch.as_tensor(desc, dtype=torch.float32))
-    p2p = learned_point_map(net, desc, desc, bases, bases)
-    assert p2p.shape == (80,) and p2p.dtype == np.int64
-    assert np.array_equal(p2p, np.arange(80))
+def test_coupling_loss_vanishes_for_the_true_map_and_sharp_features():
+    ex, _, mx = _basis(30, 6, 3)
+    perm = torch.randperm(30, generator=torch.Generator().manual_seed(0))
+    # Y is X with its vertices permuted: y_i = x_perm[i]
+    ey, my = ex[perm], mx[perm]
+    c = ground_truth_fmap(ex, ey, my, perm, torch.arange(30))
+    feat_x = torch.eye(30, dtype=torch.float64)
+    feat_y = feat_x[perm]
+    assert float(coupling_loss(feat_x, feat_y, c, ex, ey, my, temperature=1e-3)) < 1e-10
+    wrong = coupling_loss(feat_x, feat_y[torch.roll(torch.arange(30), 1)], c, ex, ey, my,
+                          temperature=1e-3)
+    assert float(wrong) > 1e-2
+    rows = torch.arange(0, 30, 2)
+    assert float(coupling_loss(feat_x, feat_y, c, ex, ey, my, temperature=1e-3,
+                               rows=rows)) < 1e-10
+    assert np.array_equal(feature_point_map(feat_y, feat_x), perm.numpy())
 
 
 def test_fmapnet_errors():
@@ -163,10 +166,8 @@ def test_fmapnet_errors():
         FmapNet(4, k=30, k_diffusion=20)
     with pytest.raises(ValueError, match="mask"):
         FunctionalMapLayer(mask="diag")
-    net = FmapNet(4, k=4, k_diffusion=6, n_blocks=1)
-    ev, lv, mv = _basis(10, 5, 0)
-    with pytest.raises(ValueError, match="eigenpairs"):
-        net.features(torch.rand(10, 4), ev, lv, mv)
+    with pytest.raises(TorchAWFTError, match="unknown functional-map input"):
+        FmapNet(4, input="shot")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -208,27 +209,35 @@ def test_training_lowers_the_loss_and_the_validation_error(trained):
     m = trained.metrics
     assert [r["epoch"] for r in m] == list(range(9))
     assert m[-1]["loss"] < 0.5 * m[1]["loss"]
+    assert {"loss_sup", "loss_couple"} <= set(m[1])
     assert trained.best["val_err"] < m[0]["val_err"]
     assert m[-1]["val_fmap_err"] < m[0]["val_fmap_err"]
     for name in ("last.pt", "best.pt", "metrics.jsonl", "config.yaml", "train.log"):
         assert (trained.out / name).is_file()
 
 
-def test_checkpoint_reloads_and_matches_a_shape_to_itself(trained, cache):
-    from torch_awft.correspondence import describe_samples
-
+def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cache, tmp_path):
     model = load_fmap_checkpoint(trained.out / "best.pt")
     assert not model.training and model.method == "awft" and model.frames == "aligned"
     ds = T.make_dataset(cfg(cache))
-    s = ds[2]
-    desc = describe_samples([s], ["awft"], progress=False)["awft"][s.name]
-    p2p = learned_point_map(model, desc, desc, s.bases, s.bases)
-    assert p2p.shape == (s.n_vertices,)
-    wrong = np.flatnonzero(p2p != np.arange(s.n_vertices))
-    assert wrong.size <= 0.01 * s.n_vertices
-    # the remaining "errors" are ties: vertices with the same spectral embedding
-    emb = np.asarray(s.bases.evecs[0][:, : model.k], np.float64)
-    assert np.abs(emb[wrong] - emb[p2p[wrong]]).max(initial=0.0) < 1e-6 * np.abs(emb).max()
+    x, y = ds[2], ds[3]
+    p2p, c_xy = predict_map(model, x.mesh, y.mesh, cache=cache)
+    assert p2p.shape == (x.n_vertices,) and p2p.dtype == np.int64
+    assert c_xy.shape == (model.k, model.k)
+    again = load_fmap_checkpoint(trained.out / "best.pt")
+    p2, c2 = predict_map(again, x.mesh, y.mesh, cache=cache)
+    assert np.array_equal(p2p, p2) and np.array_equal(c_xy, c2)
+    # the exported (shipped) form loads to the same outputs
+    small = T.export_model(trained.out / "best.pt", tmp_path / "small.pt")
+    p3, c3 = predict_map(load_fmap_checkpoint(small), x.mesh, y.mesh, cache=cache)
+    assert np.array_equal(p2p, p3) and np.allclose(c_xy, c3)
+    state = torch.load(small, weights_only=True)
+    assert "optimizer_state" not in state and state["code_hash"] and "command" in state
+    # a shape matched to itself: nearest features are the identity (up to rare ties)
+    p_self, _ = predict_map(model, x.mesh, x.mesh, cache=cache)
+    assert np.mean(p_self == np.arange(x.n_vertices)) > 0.95
+    pz, cz = predict_map(model, x.mesh, y.mesh, cache=cache, zoomout=True)
+    assert pz.shape == (x.n_vertices,) and cz.shape[0] > model.k
 
 
 def test_resume_gives_bit_identical_weights(cache, tmp_path):
@@ -251,8 +260,15 @@ def test_unsupervised_training_lowers_its_loss(cache, tmp_path):
     res = T.train(cfg(cache, **{"train.epochs": 4, "train.loss": "unsupervised"}),
                   out=tmp_path / "unsup", progress=False)
     m = res.metrics
-    assert {"loss_orth", "loss_lap", "loss_bij"} <= set(m[1])
+    assert {"orth", "lap", "bij"} <= {k.removeprefix("loss_") for k in m[1]}
     assert m[-1]["loss"] < m[1]["loss"] and math.isfinite(m[-1]["val_err"])
+
+
+@pytest.mark.parametrize("inp", ["xyz", "wks"])
+def test_other_inputs_train(cache, tmp_path, inp):
+    res = T.train(cfg(cache, **{"train.epochs": 2, "input": inp}), out=tmp_path / inp,
+                  progress=False)
+    assert res.model.method == inp and all(math.isfinite(r["val_err"]) for r in res.metrics)
 
 
 def test_config_and_checkpoint_errors(cache, tmp_path):
@@ -260,12 +276,50 @@ def test_config_and_checkpoint_errors(cache, tmp_path):
         T.load_fmap_config({"model": {"widht": 3}})
     with pytest.raises(ConfigError, match="train.loss"):
         T.load_fmap_config({"train": {"loss": "triplet"}})
+    with pytest.raises(ConfigError, match="'input'"):
+        T.load_fmap_config({"input": "shot"})
     with pytest.raises(ConfigError, match="shapes.val"):
         T.load_fmap_config({"shapes": {"val": "9-3"}})
     with pytest.raises(ConfigError, match="overlaps"):
         T.train(cfg(cache, shapes={"train": [0, 1], "val": [1, 2]}), out=tmp_path / "o",
                 progress=False)
-    bogus = tmp_path / "head.pt"
-    torch.save({"head_state": {}}, bogus)
-    with pytest.raises(TorchAWFTError, match="not a functional-map checkpoint"):
-        load_fmap_checkpoint(bogus)
+
+
+def _one_line(exc: pytest.ExceptionInfo, path) -> None:
+    msg = str(exc.value)
+    assert "\n" not in msg and str(path) in msg
+
+
+def test_corrupt_foreign_and_missing_checkpoints_give_one_line_errors(tmp_path):
+    foreign = tmp_path / "head.pt"
+    torch.save({"head_state": {}}, foreign)
+    with pytest.raises(TorchAWFTError, match="not a functional-map checkpoint") as e:
+        load_fmap_checkpoint(foreign)
+    _one_line(e, foreign)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"PK\x03\x04 this is not a torch file")
+    with pytest.raises(TorchAWFTError, match="cannot read") as e:
+        load_fmap_checkpoint(corrupt)
+    _one_line(e, corrupt)
+    old = tmp_path / "old.pt"
+    torch.save({"kind": "fmap_net", "format": 1, "model_config": {}}, old)
+    with pytest.raises(TorchAWFTError, match="format 1") as e:
+        load_fmap_checkpoint(old)
+    _one_line(e, old)
+    wrong = tmp_path / "wrong.pt"
+    torch.save({"kind": "fmap_net", "format": T_format(), "model_config": {"in_channels": 4},
+                "model_state": {"bogus": torch.zeros(1)}}, wrong)
+    with pytest.raises(TorchAWFTError, match="does not match") as e:
+        load_fmap_checkpoint(wrong)
+    _one_line(e, wrong)
+    with pytest.raises(TorchAWFTError, match="not found") as e:
+        load_fmap_checkpoint(tmp_path / "none.pt")
+    with pytest.raises(TorchAWFTError, match="no shipped model of that name") as e:
+        load_fmap_checkpoint("no_such_model")
+    assert "\n" not in str(e.value)
+
+
+def T_format() -> int:
+    from torch_awft.fmap_net import CHECKPOINT_FORMAT
+
+    return CHECKPOINT_FORMAT
