@@ -32,13 +32,13 @@ model:
   dropout: 0.0
   temperature: 0.07   # soft point map
 train:
-  epochs: 12
-  pairs_per_epoch: 70         # of the 4,830 ordered pairs, a fresh random subset per epoch
+  epochs: 10
+  pairs_per_epoch: 60         # of the 4,830 ordered pairs, a fresh random subset per epoch
   max_minutes: null
   loss: supervised            # supervised (C_gt from the vts rows) | unsupervised
   w_sup: 1.0
   w_couple: 1.0               # coupling of C with the soft point map of the features
-  coupling_rows: 1024
+  coupling_rows: 256          # rows of each target in the coupling term, per step
   lr: 1.0e-3
   weight_decay: 1.0e-4
   lr_schedule: cosine

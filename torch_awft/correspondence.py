@@ -371,6 +371,7 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
 
     maps: dict[str, Any] = {}
     clocks: dict[str, list[float]] = {}
+    learned_inputs: dict[str, dict[str, Any]] = {}  # checkpoint -> shape -> (inputs, features)
 
     def timed(label, fn):
         clocks[label] = [0.0]
@@ -389,16 +390,20 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
             base, ckpt = pipe.split(":", 1)
             model = learned[pipe]
             zoom = base.endswith("+zoomout")
-            inputs: dict[str, Any] = {}  # per shape, shared by the pairs
+            inputs = learned_inputs.setdefault(ckpt, {})  # per shape, shared by the pairs
 
             def learned_fn(pair, model=model, zoom=zoom, inputs=inputs):
+                import torch
+
                 from torch_awft.fmap_net import predict_shapes, shape_for_mesh
 
                 for name in (pair.x, pair.y):
                     if name not in inputs:
-                        inputs[name] = shape_for_mesh(model, meshes[name], cache=cache,
-                                                      name=name)
-                p2p, _ = predict_shapes(model, inputs[pair.x], inputs[pair.y], zoomout=zoom,
+                        s = shape_for_mesh(model, meshes[name], cache=cache, name=name)
+                        with torch.no_grad():
+                            inputs[name] = (s, model.eval().features(s))
+                (sx, fx), (sy, fy) = inputs[pair.x], inputs[pair.y]
+                p2p, _ = predict_shapes(model, sx, sy, zoomout=zoom, feat_x=fx, feat_y=fy,
                                         zoomout_to=settings.zoomout_to,
                                         zoomout_step=settings.zoomout_step)
                 return p2p

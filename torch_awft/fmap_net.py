@@ -692,13 +692,17 @@ def shape_for_mesh(model: FmapNet, mesh: Any, *, cache: Any = None, name: str = 
 
 @torch.no_grad()
 def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool = False,
-                   zoomout_to: int = 100, zoomout_step: int = 5
+                   zoomout_to: int = 100, zoomout_step: int = 5, feat_x: Tensor | None = None,
+                   feat_y: Tensor | None = None
                    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`)."""
+    """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`); ``feat_x`` /
+    ``feat_y`` are the shapes' features when already computed (``model.features``, eval
+    mode), so that many pairs share them."""
     was = model.training
     model.eval()
     try:
-        fx, fy = model.features(x), model.features(y)
+        fx = model.features(x) if feat_x is None else feat_x
+        fy = model.features(y) if feat_y is None else feat_y
         c_xy = model.fmap(fx, fy, x, y).double().numpy()
         p2p = feature_point_map(fx, fy)
     finally:

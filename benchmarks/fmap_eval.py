@@ -1,0 +1,110 @@
+"""FAUST_r test evaluation of trained deep functional-map models (the README's table).
+
+Runs :func:`torch_awft.correspondence.run_evaluation` (the code behind ``torch-awft evaluate
+--pipeline learned-fmap:CKPT``) on the 380 ordered test pairs among shapes 80–99, with and
+without ZoomOut, optionally split into shards by target shape (``--shard i/n``: targets with
+index % n == i) so that shards run as parallel processes; ``summarize`` merges the shards'
+per-pair records into one table: mean geodesic error ×100 (heat geodesics / √area on the
+``vts`` rows), PCK at 0.025 / 0.05 / 0.10, the fraction of flipped maps (closer to the
+mirrored ground truth ``.sym.vts``), the worst pair, seconds per pair.
+
+    python benchmarks/fmap_eval.py run --ckpt faust_r --ckpt faust_r_wks --cache /work/cache \\
+        --data-root $AWFT_DATA_ROOT --shard 0/2 --out /tmp/fmap_eval/s0
+    python benchmarks/fmap_eval.py summarize /tmp/fmap_eval/s*/records.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+_PCK = (0.025, 0.05, 0.10)
+
+
+def run(args: argparse.Namespace) -> None:
+    from torch_awft._atomic import atomic_write
+    from torch_awft.correspondence import make_dataset, run_evaluation
+
+    ds = make_dataset(args.dataset, root=args.data_root, split="test", cache=args.cache)
+    pairs = ds.pairs(args.protocol)
+    i, n = (int(v) for v in args.shard.split("/"))
+    pairs = [p for p in pairs if (p[1] % n) == i]
+    if args.limit_pairs:
+        pairs = pairs[: args.limit_pairs]
+    pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt for z in ("", "+zoomout")]
+    out = Path(args.out)
+    res = run_evaluation(ds, pairs, [], out, cache=args.cache, pipeline=pipes, plots=False,
+                         geodesic_cache=args.geodesic_cache, progress=not args.quiet)
+    timing = json.loads((out / "timing.json").read_text())
+    rows = []
+    for r in res.records:
+        thr, curve = r.curves["cqc"]
+        rows.append({"method": r.method, "pair": r.pair,
+                     "mean_error": r.metrics["mean_error"],
+                     "map_flipped": r.metrics["map_flipped"],
+                     **{f"pck@{t:g}": float(np.interp(t, thr, curve)) for t in _PCK}})
+    with atomic_write(out / "records.json", "w") as fh:
+        json.dump({"records": rows, "map_s_per_pair": timing.get("map_s_per_pair", {}),
+                   "n_pairs": len(pairs)}, fh, indent=1)
+    print(f"{len(rows)} records -> {out / 'records.json'}")
+
+
+def summarize(args: argparse.Namespace) -> None:
+    rows, secs = [], {}
+    for f in args.files:
+        d = json.loads(Path(f).read_text())
+        rows += d["records"]
+        for m, s in d["map_s_per_pair"].items():
+            secs.setdefault(m, []).append((s, d["n_pairs"]))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    print("| model / pipeline | pairs | mean err ×100 | PCK@0.025 | PCK@0.05 | PCK@0.10 | "
+          "flipped maps | worst pair (×100) | s / pair |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    out = {}
+    for m in methods:
+        rs = [r for r in rows if r["method"] == m]
+        e = np.array([r["mean_error"] for r in rs])
+        worst = rs[int(np.argmax(e))]
+        s = secs.get(m, [])
+        sp = sum(a * b for a, b in s) / max(1, sum(b for _, b in s))
+        out[m] = {"n_pairs": len(rs), "mean_error_x100": 100 * float(e.mean()),
+                  **{f"pck@{t:g}": float(np.mean([r[f"pck@{t:g}"] for r in rs])) for t in _PCK},
+                  "flipped": float(np.mean([r["map_flipped"] for r in rs])),
+                  "n_flipped": int(sum(r["map_flipped"] for r in rs)),
+                  "worst_pair": worst["pair"], "worst_x100": 100 * float(e.max()),
+                  "s_per_pair": sp}
+        o = out[m]
+        print(f"| {m} | {o['n_pairs']} | {o['mean_error_x100']:.2f} | {o['pck@0.025']:.3f} | "
+              f"{o['pck@0.05']:.3f} | {o['pck@0.1']:.3f} | {o['n_flipped']}/{o['n_pairs']} | "
+              f"{o['worst_pair']} ({o['worst_x100']:.1f}) | {sp:.2f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--ckpt", action="append", required=True,
+                   help="checkpoint file or shipped model name (repeatable)")
+    r.add_argument("--dataset", default="faust_r")
+    r.add_argument("--protocol", default="80-99")
+    r.add_argument("--data-root")
+    r.add_argument("--cache")
+    r.add_argument("--geodesic-cache")
+    r.add_argument("--shard", default="0/1")
+    r.add_argument("--limit-pairs", type=int)
+    r.add_argument("--out", required=True)
+    r.add_argument("-q", "--quiet", action="store_true")
+    s = sub.add_parser("summarize")
+    s.add_argument("files", nargs="+")
+    s.add_argument("--json")
+    args = ap.parse_args()
+    (run if args.cmd == "run" else summarize)(args)
+
+
+if __name__ == "__main__":
+    main()
