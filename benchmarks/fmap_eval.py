@@ -2,11 +2,13 @@
 
 Runs :func:`torch_awft.correspondence.run_evaluation` (the code behind ``torch-awft evaluate
 --pipeline learned-fmap:CKPT``) on the 380 ordered test pairs among shapes 80–99, with and
-without ZoomOut, optionally split into shards by target shape (``--shard i/n``: targets with
-index % n == i) so that shards run as parallel processes; ``summarize`` merges the shards'
-per-pair records into one table: mean geodesic error ×100 (heat geodesics / √area on the
-``vts`` rows), PCK at 0.025 / 0.05 / 0.10, the fraction of flipped maps (closer to the
-mirrored ground truth ``.sym.vts``), the worst pair, seconds per pair.
+without ZoomOut (ZoomOut optionally on a subset, ``--zoomout-subset M``: the pairs (i, j) of
+test-split positions with (i + j) % M == 0, every shape a source and a target), optionally
+split into shards by target (``--shard i/n``: targets with position % n == i) so that shards
+run as parallel processes; ``summarize`` merges the shards' per-pair records into one table:
+mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
+0.10, the fraction of flipped maps (closer to the mirrored ground truth ``.sym.vts``), the
+worst pair, seconds per pair.
 
     python benchmarks/fmap_eval.py run --ckpt faust_r --ckpt faust_r_wks --cache /work/cache \\
         --data-root $AWFT_DATA_ROOT --shard 0/2 --out /tmp/fmap_eval/s0
@@ -34,21 +36,27 @@ def run(args: argparse.Namespace) -> None:
     pairs = [p for p in pairs if (p[1] % n) == i]
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
-    pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt for z in ("", "+zoomout")]
     out = Path(args.out)
-    res = run_evaluation(ds, pairs, [], out, cache=args.cache, pipeline=pipes, plots=False,
-                         geodesic_cache=args.geodesic_cache, progress=not args.quiet)
-    timing = json.loads((out / "timing.json").read_text())
-    rows = []
-    for r in res.records:
-        thr, curve = r.curves["cqc"]
-        rows.append({"method": r.method, "pair": r.pair,
-                     "mean_error": r.metrics["mean_error"],
-                     "map_flipped": r.metrics["map_flipped"],
-                     **{f"pck@{t:g}": float(np.interp(t, thr, curve)) for t in _PCK}})
+    rows, secs = [], {}
+    m = args.zoomout_subset
+    zoom_pairs = [p for p in pairs if (p[0] + p[1]) % m == 0] if m else pairs
+    for tag, sub, z in (("plain", pairs, ""), ("zoomout", zoom_pairs, "+zoomout")):
+        if not sub:
+            continue
+        pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt]
+        res = run_evaluation(ds, sub, [], out / tag, cache=args.cache, pipeline=pipes,
+                             plots=False, geodesic_cache=args.geodesic_cache,
+                             progress=not args.quiet)
+        timing = json.loads((out / tag / "timing.json").read_text())
+        secs.update({k: [v, len(sub)] for k, v in timing.get("map_s_per_pair", {}).items()})
+        for r in res.records:
+            thr, curve = r.curves["cqc"]
+            rows.append({"method": r.method, "pair": r.pair,
+                         "mean_error": r.metrics["mean_error"],
+                         "map_flipped": r.metrics["map_flipped"],
+                         **{f"pck@{t:g}": float(np.interp(t, thr, curve)) for t in _PCK}})
     with atomic_write(out / "records.json", "w") as fh:
-        json.dump({"records": rows, "map_s_per_pair": timing.get("map_s_per_pair", {}),
-                   "n_pairs": len(pairs)}, fh, indent=1)
+        json.dump({"records": rows, "map_s_per_pair": secs}, fh, indent=1)
     print(f"{len(rows)} records -> {out / 'records.json'}")
 
 
@@ -57,8 +65,8 @@ def summarize(args: argparse.Namespace) -> None:
     for f in args.files:
         d = json.loads(Path(f).read_text())
         rows += d["records"]
-        for m, s in d["map_s_per_pair"].items():
-            secs.setdefault(m, []).append((s, d["n_pairs"]))
+        for m, (s, n) in d["map_s_per_pair"].items():
+            secs.setdefault(m, []).append((s, n))
     methods = list(dict.fromkeys(r["method"] for r in rows))
     print("| model / pipeline | pairs | mean err ×100 | PCK@0.025 | PCK@0.05 | PCK@0.10 | "
           "flipped maps | worst pair (×100) | s / pair |")
@@ -97,6 +105,9 @@ def main() -> None:
     r.add_argument("--geodesic-cache")
     r.add_argument("--shard", default="0/1")
     r.add_argument("--limit-pairs", type=int)
+    r.add_argument("--zoomout-subset", type=int, default=0, metavar="M",
+                   help="ZoomOut rows only on the pairs (i, j) with (i + j) %% M == 0 "
+                        "(i, j: dataset indices; 0 = all pairs)")
     r.add_argument("--out", required=True)
     r.add_argument("-q", "--quiet", action="store_true")
     s = sub.add_parser("summarize")

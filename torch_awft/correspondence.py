@@ -399,7 +399,11 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
 
                 for name in (pair.x, pair.y):
                     if name not in inputs:
-                        s = shape_for_mesh(model, meshes[name], cache=cache, name=name)
+                        # the isotropic bases at hand serve the isotropic inputs (the same
+                        # eigenpairs training used); AWFT inputs load all operators
+                        own = None if model.input_name.startswith("awft") else bases[name]
+                        s = shape_for_mesh(model, meshes[name], cache=cache, name=name,
+                                           bases=own)
                         with torch.no_grad():
                             inputs[name] = (s, model.eval().features(s))
                 (sx, fx), (sy, fy) = inputs[pair.x], inputs[pair.y]
