@@ -479,10 +479,12 @@ def train(
         old = load_fmap_config(ckpt["config"])
         if config is None:
             cfg = load_fmap_config(old, overrides)
-        diff = semantic_diff(cfg, old, _RESUME_FREE)
+        # the budget (epochs, max_minutes) may grow on resume; nothing that changes a step
+        diff = [k for k in semantic_diff(cfg, old, _RESUME_FREE) if k != "train.max_minutes"]
         if diff:
             raise ConfigError(f"--resume: the config differs from {last_path}'s in {diff}; only "
-                              f"train.epochs and {sorted(_RESUME_FREE)} may change")
+                              f"train.epochs, train.max_minutes and {sorted(_RESUME_FREE)} may "
+                              "change")
     elif resume:
         log.info("--resume: no %s yet, starting a new run", last_path)
     cfg["out"] = str(out_dir)
