@@ -141,7 +141,7 @@ def test_yaml_unknown_key_names_the_allowed_ones(tmp_path):
 
 
 def test_training_yaml_fractions_and_fmap_shape_ranges(tmp_path):
-    import training.train_fmap as tf
+    import torch_awft.training.fmap as tf
     from torch_awft.training.triplet import load_training_config
 
     path = tmp_path / "t.yaml"

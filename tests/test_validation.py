@@ -23,7 +23,7 @@ from torch_awft.errors import ConfigError
 MODULES = [
     "torch_awft.geometry.config", "torch_awft.geometry.precompute", "torch_awft.nn.transform",
     "torch_awft.nn.layer", "torch_awft.spectral.fmaps", "torch_awft.apps.saliency",
-    "torch_awft.apps.segmentation", "torch_awft.training.triplet", "training.train_fmap",
+    "torch_awft.apps.segmentation", "torch_awft.training.triplet", "torch_awft.training.fmap",
 ]
 for _m in MODULES:
     importlib.import_module(_m)

@@ -293,7 +293,7 @@ class Matcher:
             from torch_awft.apps.correspondence import _map_sources
 
             maps, _ = _map_sources([self.pipeline], self._desc, [self.method], {}, self._bases,
-                                   self._meshes, self.fmap_settings, self._fmaps)
+                                   self._meshes, self.fmap_settings, fmaps_out=self._fmaps)
             self._map_fn = maps[f"{self.label}+{self.pipeline}"]
         return self._map_fn
 
