@@ -283,7 +283,7 @@ def _checkpoints(work: Path) -> None:
     (["--pipeline", "learned-fmap:corrupt.pt"], ("corrupt.pt", "cannot read")),
     (["--out", "afile"], ("--out", "afile", "is a file")),
     (["--dataset", "meshes"], ("meshes", "gives no pairs", "1 shapes")),
-    (["--dataset", "two"], ("two", "no .vts correspondence file", "b")),
+    (["--dataset", "two"], ("two", "no ground truth", "a-b")),
     (["--manifest", "m.json"], ("--manifest needs --cache",)),
 ], ids=["dataset", "method", "head missing", "head corrupt", "head foreign",
         "pipeline", "fmap missing", "fmap corrupt", "out is a file", "one shape",

@@ -186,7 +186,13 @@ def test_awft_features_are_invariant_to_rigid_motions():
     # the bases of a rigid motion are the same matrices; they are shared so that the test
     # is about the network, the gradient operators and the AWFT's curvature input
     bases = precompute(mesh, config=preset_config("paper-awft"))
-    a, b = _shape(mesh, "awft", bases), _shape(moved, "awft", bases)
+    from torch_awft.geometry.bases import SpectralBases
+    from torch_awft.geometry.cache import mesh_key
+
+    # the same matrices, declared as the moved mesh's (bases of one mesh are refused for another)
+    moved_bases = SpectralBases(bases.mass, bases.area, bases.configs, bases.evals, bases.evecs,
+                                {**bases.meta, "mesh_key": mesh_key(moved.vertices, moved.faces)})
+    a, b = _shape(mesh, "awft", bases), _shape(moved, "awft", moved_bases)
     assert torch.allclose(a.desc, b.desc, rtol=1e-4, atol=1e-6)
     net = _net(80, "awft", [a])
     with torch.no_grad():
@@ -202,8 +208,11 @@ def test_features_are_equivariant_to_vertex_permutations():
     bases = precompute(mesh, alphas=(), thetas=(), k=200)
     from torch_awft.geometry.bases import SpectralBases
 
+    from torch_awft.geometry.cache import mesh_key
+
     pb = SpectralBases(bases.mass[perm], bases.area, bases.configs, bases.evals,
-                       bases.evecs[:, perm], bases.meta)
+                       bases.evecs[:, perm],
+                       {**bases.meta, "mesh_key": mesh_key(permuted.vertices, permuted.faces)})
     a, b = _shape(mesh, "wks", bases), _shape(permuted, "wks", pb)
     net = _net(128, "wks", [a])
     with torch.no_grad():

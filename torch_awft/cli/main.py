@@ -365,13 +365,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.dataset}: protocol {args.protocol!r} gives no pairs "
                           f"({len(ds)} shapes)")
     used = sorted({i for p in pairs for i in p})
-    if hasattr(ds, "has_vts") and not all(ds.has_vts(i) for i in used):  # a MeshFolder
+    if hasattr(ds, "has_ground_truth"):  # a MeshFolder: .vts rows or per-pair maps
         from torch_awft.errors import ConfigError
 
-        lacking = [ds.names[i] for i in used if not ds.has_vts(i)]
+        lacking = [f"{ds.names[a]}-{ds.names[b]}" for a, b in pairs
+                   if not ds.has_ground_truth(a, b)]
         shown = ", ".join(lacking[:3]) + (", ..." if len(lacking) > 3 else "")
-        raise ConfigError(f"{args.dataset}: no .vts correspondence file for {len(lacking)} "
-                          f"shape(s) ({shown}); evaluation needs ground truth")
+        if lacking:
+            raise ConfigError(f"{args.dataset}: no ground truth (.vts rows or a gt/ map) for "
+                              f"{len(lacking)} pair(s) ({shown})")
     mode = _scheduler(args, len(used), args.cache is not None)
     if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
         _evaluate_bases(args, mode, ds, used, methods, frames)

@@ -226,6 +226,12 @@ class MeshFolder(ShapeDataset):
         """Mesh file of shape ``idx``."""
         return self._files[self._index(idx)]
 
+    def has_ground_truth(self, i: int, j: int) -> bool:
+        """Whether pair (i, j) has ground truth: a per-pair map ``<gt>/<X>_<Y>.txt`` or
+        ``.vts`` rows for both shapes (without loading anything)."""
+        per_pair = self.gt_dir / f"{Path(self.names[i]).name}_{Path(self.names[j]).name}.txt"
+        return per_pair.is_file() or (self.has_vts(i) and self.has_vts(j))
+
     def has_vts(self, idx: int | str) -> bool:
         """Whether shape ``idx`` has a ``.vts`` correspondence file (without loading it)."""
         return self.use_vts and self._find(self.path(idx), ".vts") is not None
