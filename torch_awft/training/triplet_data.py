@@ -129,7 +129,7 @@ def prepare_shapes(
     from tqdm import tqdm
 
     from torch_awft.data.triplets import EdgeGeodesics
-    from torch_awft.nn.descriptors import _functions, compute_descriptor
+    from torch_awft.nn.descriptors import compute_descriptor, preset_functions
     from torch_awft.nn.layer import collate_bases
 
     preset = input_preset(cfg)
@@ -174,7 +174,7 @@ def prepare_shapes(
             rec.geodesics = EdgeGeodesics(s.mesh)
         if window:
             assert bases is not None
-            f = _functions(preset, s.mesh, bases, cfg["frames"])
+            f = preset_functions(preset, s.mesh, bases, cfg["frames"])
             rec.functions = torch.as_tensor(f, dtype=torch.float32)
             rec.bases = collate_bases([bases], operators=window_operators(preset),
                                       n_eig=preset.k, dtype=torch.float32)
