@@ -86,7 +86,7 @@ def test_invalid_value_gives_one_line_config_error(name, param, value):
 
 
 def _cli_cases():
-    from torch_awft.cli.main import cli_constraints
+    from torch_awft.cli._common import cli_constraints
 
     return [(flag, v) for flag, allowed in cli_constraints().items()
             for v in _invalid_values(allowed) if not isinstance(v, str)]
@@ -94,7 +94,7 @@ def _cli_cases():
 
 @pytest.mark.parametrize("flag, value", _cli_cases())
 def test_cli_options_share_the_library_constraints(flag, value):
-    from torch_awft.cli.main import check_args
+    from torch_awft.cli._common import check_args
 
     args = argparse.Namespace(command="test", **{flag[2:].replace("-", "_"): value})
     with pytest.raises(ConfigError) as info:

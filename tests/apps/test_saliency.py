@@ -223,7 +223,7 @@ def _brute_support(v, phi, gh, lo):
 
 def test_window_maxima_match_brute_force(star):
     mesh, bases, _, _ = star
-    from torch_awft.apps.saliency import _edges
+    from torch_awft.apps.saliency.maxima import _edges
 
     edges = _edges(mesh.faces)
     rng = np.random.default_rng(0)
@@ -368,7 +368,7 @@ def test_option_validation(star):
 def test_cli_body(tmp_path, meshes):
     import argparse
 
-    from torch_awft.apps.saliency import add_cli_arguments, cli_command
+    from torch_awft.cli.saliency import add_cli_arguments, cli_command
 
     v, f, _ = make_star(sub=3, width=0.25)
     import trimesh

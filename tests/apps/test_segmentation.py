@@ -494,7 +494,7 @@ def test_run_segment_command(tmp_path, monkeypatch, capsys):
 
     import trimesh
 
-    from torch_awft.apps.segmentation import add_segment_arguments, run_segment
+    from torch_awft.cli.segment import add_segment_arguments, run_segment
 
     v, f = capsule()
     mesh_path = tmp_path / "caps.off"

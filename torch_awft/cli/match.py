@@ -23,7 +23,7 @@ _MESH_SUFFIXES = (".off", ".ply", ".obj", ".mat", ".stl")
 def add_match_arguments(p: argparse.ArgumentParser) -> None:
     """The arguments of ``torch-awft match`` (added to a subparser)."""
     from torch_awft.apps.match import MatchPipelines
-    from torch_awft.cli.main import _add_scheduler_args
+    from torch_awft.cli._common import _add_scheduler_args
     from torch_awft.geometry.mesh import REPAIR_HELP
 
     p.add_argument("source", nargs="?", help="source mesh (every vertex gets a target vertex)")
@@ -103,7 +103,7 @@ def _write(corr, matcher, out: Path, stem: str, args: argparse.Namespace) -> Non
 
 def _prefetch_bases(args, matcher, paths: list[str]) -> None:
     """With a scheduler, compute the bases of every shape over Dask into --cache first."""
-    from torch_awft.cli.main import _collection, _scheduler
+    from torch_awft.cli._common import _collection, _scheduler
 
     mode = _scheduler(args, len(paths), args.cache is not None)
     if mode == "none" or matcher.kind == "learned":
