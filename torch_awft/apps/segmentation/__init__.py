@@ -38,8 +38,8 @@ Entry points
     :func:`torch_awft.nn.descriptors.compute_descriptor`, then the two functions above).
 :func:`render_segmentation`
     A PNG of a segmented mesh (matplotlib's Agg canvas, imported lazily).
-:func:`add_segment_arguments`, :func:`run_segment`
-    The ``torch-awft segment`` subcommand (arguments and body; wired in :mod:`torch_awft.cli.main`).
+:func:`torch_awft.cli.segment.run_segment`
+    The ``torch-awft segment`` subcommand (its arguments and body live in :mod:`torch_awft.cli`).
 
 Vertex → face labels
 --------------------
