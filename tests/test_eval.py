@@ -191,17 +191,18 @@ def test_cmc_6890_blocked_and_fast(monkeypatch):
     rng = np.random.default_rng(4)
     x, y = rng.standard_normal((n, 16)), rng.standard_normal((n, 16))
     shapes = []
-    real = matching_mod._sq_dists
+    real = matching_mod._Screen.block
 
-    def spy(xb, yy, ysq):
-        shapes.append(xb.shape[0] * yy.shape[0])
-        return real(xb, yy, ysq)
+    def spy(self, qb):
+        e = real(self, qb)
+        shapes.append(e.size)
+        return e
 
-    monkeypatch.setattr(matching_mod, "_sq_dists", spy)
+    monkeypatch.setattr(matching_mod._Screen, "block", spy)
     t0 = time.perf_counter()
     c = cmc(x, y, np.arange(n))
     elapsed = time.perf_counter() - t0
-    assert max(shapes) <= matching_mod._BLOCK_ELEMENTS < n * n
+    assert max(shapes) <= matching_mod._SCREEN_ELEMENTS < n * n
     assert sum(shapes) == n * n
     assert elapsed < 15.0, f"CMC on 6890² took {elapsed:.1f} s"
     # random descriptors: hit rate at rank k about k / M

@@ -292,7 +292,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                             zoomout_step=args.zoomout_step)
     results = run_evaluation(ds, pairs, methods, args.out, frames=frames, cache=args.cache,
                              geodesic_method=args.geodesic, progress=not args.quiet,
-                             pipeline=args.pipeline, fmap_settings=settings)
+                             pipeline=args.pipeline, fmap_settings=settings,
+                             geodesic_cache=args.geodesic_cache, jobs=args.jobs)
     print(results.markdown())
     print(f"{len(pairs)} pairs, {len(methods)} methods, {time.perf_counter() - t:.1f} s; "
           f"report in {args.out}")
@@ -435,6 +436,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data-root", help="data root (default $AWFT_DATA_ROOT)")
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"])
+    p.add_argument("--geodesic-cache", help="folder of cached geodesic rows (computed once "
+                                           "per target shape, 190 MB for a FAUST shape)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes for the nn evaluation, one target shape each "
+                        "(default 1)")
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "

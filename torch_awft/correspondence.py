@@ -233,6 +233,7 @@ def run_evaluation(
     plots: bool = True,
     pipeline: str | Sequence[str] = "nn",
     fmap_settings: Any = None,
+    jobs: int = 1,
 ) -> Any:
     """Describe the shapes in ``index_pairs`` with every method, evaluate, write the report.
 
@@ -244,6 +245,9 @@ def run_evaluation(
     ``<method>+<pipeline>`` (``awft+fmap+zoomout``) with the geodesic metrics only;
     ``learned-fmap:PATH`` evaluates the checkpoint on its own descriptor method.
     ``fmap_settings`` is a :class:`~torch_awft.fmaps.FmapSettings` (its defaults when None).
+    ``jobs`` worker processes evaluate the ``nn`` pipeline, one target shape (geodesic
+    rows) per task (:func:`~torch_awft.eval.report.evaluate_methods`); the map pipelines run
+    in this process.
 
     Writes ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md``, ``timing.json``
     (with seconds per pair of each map pipeline) and PNG figures to ``out``; returns the
@@ -284,7 +288,7 @@ def run_evaluation(
     if "nn" in pipes:
         nn_desc = {n: d for n, d in descriptors.items()
                    if n.split("[", 1)[0] in {m.split(":", 1)[0] for m in methods}}
-        records += evaluate_methods(nn_desc, pairs, progress=progress).records
+        records += evaluate_methods(nn_desc, pairs, progress=progress, jobs=jobs).records
     t2 = time.perf_counter()
     timing["evaluate_nn_s"] = round(t2 - t1, 2)
     map_pipes = [p for p in pipes if p != "nn"]

@@ -275,7 +275,8 @@ class GeodesicCache:
             if full.exists():
                 m = np.load(full, mmap_mode="r", allow_pickle=False)
                 self._check(m, (n, n), dtype, full)
-                return np.array(m[sources])
+                # sorted unique sources: all n of them are the whole file, read in one go
+                return np.array(m) if len(sources) == n else np.array(m[sources])
             rows_p, src_p = self._paths(key, sources)
             if rows_p.exists() and src_p is not None and src_p.exists():
                 stored = np.load(src_p, allow_pickle=False)
@@ -523,6 +524,15 @@ class GeodesicSolver:
         self.params = params
         self._key: str | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the factorisation (not picklable) and the held rows (a worker
+        process reads them from the disk cache, or computes them, on first use)."""
+        state = dict(self.__dict__)
+        state["_impl"] = None
+        state["_src"] = np.empty(0, dtype=np.int64)
+        state["_rows"] = np.empty((0, self.n_vertices), dtype=self.dtype)
+        return state
+
     # -- description ------------------------------------------------------------------------
 
     @property
@@ -634,6 +644,8 @@ class GeodesicSolver:
             yield chunk, rows
 
     def _held(self, a: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        if len(self._src) == self.n_vertices:  # every row held: row i is vertex i
+            return a, np.ones(len(a), dtype=bool)
         if len(self._src) == 0:
             return np.zeros(len(a), dtype=np.int64), np.zeros(len(a), dtype=bool)
         p = np.minimum(np.searchsorted(self._src, a), len(self._src) - 1)
@@ -645,7 +657,7 @@ class GeodesicSolver:
         Does nothing when ``keep_rows`` is False. Announce the whole source set at once (e.g.
         ``np.union1d(gt, gt_sym)``) so that the disk cache stores and finds it as one entry.
         """
-        if not self.keep_rows or self.kind == "edgeflip":
+        if not self.keep_rows or self.kind == "edgeflip" or len(self._src) == self.n_vertices:
             return
         src = np.unique(_indices(sources, self.n_vertices, "sources"))
         _, ok = self._held(src)

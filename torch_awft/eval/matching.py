@@ -36,6 +36,8 @@ Metrics
 
 from __future__ import annotations
 
+import hashlib
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,7 +91,16 @@ ROC_NEGATIVES = ("sampled", "all")
 #: Symmetric CQC variants (§3.5): per map (default) or point-wise minimum (lenient).
 SYMMETRIC_MODES = ("per_map", "pointwise")
 
+log = logging.getLogger(__name__)
+
+#: The last seeded draw of sampled negatives ({"key": ..., "value": (neg, neg_sym)}).
+_NEGATIVES_MEMO: dict[str, Any] = {}
+
 _BLOCK_ELEMENTS = 1 << 21  # float64 elements per distance block (16 MB)
+_SCREEN_ELEMENTS = 1 << 20  # float32 elements per screened block (4 MB)
+#: Entries per query the float32 screen may recompute in its first block before the pair
+#: falls back to float64 blocks (where the screen costs more than it saves).
+_SCREEN_MAX_OPEN = 4
 
 
 # --------------------------------------------------------------------------------------------
@@ -179,12 +190,12 @@ def _queries(
     return q, g, s
 
 
-def _block_rows(m: int, chunk_size: int | None) -> int:
+def _block_rows(m: int, chunk_size: int | None, elements: int = _BLOCK_ELEMENTS) -> int:
     if chunk_size is not None:
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
         return int(chunk_size)
-    return max(1, _BLOCK_ELEMENTS // max(m, 1))
+    return max(1, elements // max(m, 1))
 
 
 def _sq_dists(xb: NDArray, y: NDArray, ysq: NDArray) -> NDArray[np.float64]:
@@ -198,9 +209,146 @@ def _sq_dists(xb: NDArray, y: NDArray, ysq: NDArray) -> NDArray[np.float64]:
 def _ranks_in_block(d: NDArray, t: NDArray[np.int64], cols: NDArray[np.int64]) -> NDArray[np.int64]:
     """1-based rank of column ``t[i]`` in row i of ``d``; ties broken by column index."""
     dt = d[np.arange(len(t)), t][:, None]
-    closer = np.count_nonzero(d < dt, axis=1)
-    tied_before = np.count_nonzero((d == dt) & (cols[None, :] < t[:, None]), axis=1)
-    return closer + tied_before + 1
+    closer = _row_count(d < dt)
+    tied = np.flatnonzero(_row_count(d <= dt) - closer > 1)  # ties besides t itself
+    if tied.size:
+        closer[tied] += _row_count((d[tied] == dt[tied]) & (cols[None, :] < t[tied, None]))
+    return closer + 1
+
+
+def _row_count(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """True entries per row of a C-contiguous 2-D mask (a uint8 sum: about twice as fast as
+    ``count_nonzero(axis=1)``, which converts the mask first)."""
+    return mask.view(np.uint8).sum(axis=1, dtype=np.int32).astype(np.int64)
+
+
+def _exact_sq(
+    x: NDArray, y: NDArray, xsq: NDArray, ysq: NDArray, i: NDArray[np.int64], j: NDArray[np.int64]
+) -> NDArray[np.float64]:
+    """Squared distances ``(k,)`` of the pairs (x[i_k], y[j_k]) by the formula of
+    :func:`_sq_dists` (float64, clamped at 0), for the entries the float32 screen leaves open."""
+    d = (xsq[i] + ysq[j]) - 2.0 * np.einsum("ij,ij->i", x[i], y[j])
+    return np.maximum(d, 0.0, out=d)
+
+
+class _Screen:
+    """Float32 screening of the float64 descriptor distances, with a rigorous error bound.
+
+    The nearest neighbour, the ranks and the ROC distances of :func:`match_statistics` are
+    defined on the float64 squared distances ``d = (‖x‖² + ‖y‖²) − 2 x·y`` (clamped at 0) of
+    :func:`_sq_dists`. Computing them all in float64 costs a float64 matrix product and many
+    float64 passes over each (q, M) block. Here each block is computed once in float32 as
+    ``e = ‖y‖² − 2 x·y`` (scaled by a power of two, one augmented matrix product, the row
+    constant ‖x‖² dropped since it orders nothing within a row), and every comparison is
+    decided from ``e`` where the bound ``|e − s²(d − ‖x‖²)| ≤ δ`` makes it certain; the few
+    entries inside the band are recomputed in float64 (:func:`_exact_sq`) and compared there.
+    The results are those of the float64 computation (up to float64 rounding of the
+    recomputed entries against a different summation order, which only matters for
+    distances equal to the last bit).
+
+    Bound: the float32 product of the (C + 1)-term augmented rows carries an error of at most
+    ``(γ_{C+1} + 2u)(s²‖x‖² + 2 s²‖y‖²)`` with u = 2⁻²⁴ (inputs rounded to float32, any
+    summation order, FMA or not); δ doubles it for the float64 side and the rounding of the
+    thresholds, using max‖y‖² for all columns.
+    """
+
+    def __init__(self, x: NDArray, y: NDArray, xsq: NDArray, ysq: NDArray) -> None:
+        c = x.shape[1]
+        # distances do not change under a common shift; centring removes the cancellation
+        # of large ‖x‖², ‖y‖² against 2 x·y (descriptors of one sign) and so shrinks the bound
+        mid = 0.5 * (x.mean(axis=0) + y.mean(axis=0))
+        xc, yc = x - mid, y - mid
+        amax = max(float(np.abs(xc).max(initial=0.0)), float(np.abs(yc).max(initial=0.0)))
+        # a power of two: exact in float64, keeps float32 far from overflow (entries < 2)
+        scale = 2.0 ** -np.floor(np.log2(amax)) if amax > 0 else 1.0
+        xc *= scale
+        yc *= scale
+        xcsq, ycsq = np.einsum("ij,ij->i", xc, xc), np.einsum("ij,ij->i", yc, yc)
+        self.xa = np.empty((len(x), c + 1), dtype=np.float32)
+        self.xa[:, :c] = xc
+        self.xa[:, c] = 1.0
+        self.ya = np.empty((len(y), c + 1), dtype=np.float32)
+        self.ya[:, :c] = -2.0 * yc
+        self.ya[:, c] = ycsq
+        u, u64, k = 2.0**-24, 2.0**-53, c + 1
+        gamma = k * u / (1 - k * u)
+        s2 = scale * scale
+        # e_ij ≈ s²(d_ij − ‖x_i − mid‖²); the float32 error, plus the float64 error of d itself
+        # (uncentred norms), doubled; 2^-100 for float32 products that underflow
+        self.delta = 2.0 * (gamma + 2.0 * u) * (xcsq + 2.0 * float(ycsq.max(initial=0.0)))
+        self.delta += 2.0 * (c + 4) * u64 * s2 * (xsq + float(ysq.max(initial=0.0))) + 2.0**-100
+        self.s2 = s2
+        self.xoff = xcsq / s2  # ‖x_i − mid‖², the row constant e leaves out
+        self.x, self.y, self.xsq, self.ysq = x, y, xsq, ysq
+        self.opened = 0  # entries recomputed in float64 so far
+
+    def block(self, qb: NDArray[np.int64]) -> NDArray[np.float32]:
+        """``e`` of the queries ``qb`` against every target, ``(b, M)`` float32."""
+        return self.xa[qb] @ self.ya.T
+
+    def exact(self, i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.float64]:
+        """float64 ``d`` of the pairs (query vertex i_k, target j_k)."""
+        return _exact_sq(self.x, self.y, self.xsq, self.ysq, i, j)
+
+    def exact_rows(self, qb: NDArray[np.int64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
+        """float64 ``d`` of each query ``qb[r]`` to the targets ``idx[r]``, ``(b, k)``.
+
+        Sub-blocks of 32 queries keep the gathered target rows in cache."""
+        out = np.empty(idx.shape, dtype=np.float64)
+        for lo in range(0, len(qb), 32):
+            qs, js = qb[lo : lo + 32], idx[lo : lo + 32]
+            g = np.matmul(self.y[js], self.x[qs, :, None])[..., 0]
+            out[lo : lo + 32] = (self.xsq[qs, None] + self.ysq[js]) - 2.0 * g
+        return np.maximum(out, 0.0, out=out)
+
+    def _e_bounds(self, qb: NDArray[np.int64], d: NDArray) -> tuple[NDArray, NDArray]:
+        """float32 thresholds (lo, hi) with lo ≤ s²(d − ‖x‖²) − δ and hi ≥ s²(d − ‖x‖²) + δ."""
+        mid = (d - self.xoff[qb]) * self.s2
+        dl = self.delta[qb]
+        lo = np.nextafter((mid - dl).astype(np.float32), np.float32(-np.inf))
+        hi = np.nextafter((mid + dl).astype(np.float32), np.float32(np.inf))
+        return lo, hi
+
+    def argmin(self, e: NDArray[np.float32], qb: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The float64 nearest neighbour (first minimum) of each row of the block."""
+        j0 = np.argmin(e, axis=1)
+        rows = np.arange(len(e))
+        cut = e[rows, j0].astype(np.float64) + 2.0 * self.delta[qb]
+        cut = np.nextafter(cut.astype(np.float32), np.float32(np.inf))
+        near = e <= cut[:, None]
+        amb = np.flatnonzero(_row_count(near) > 1)
+        if amb.size == 0:
+            return j0
+        r, j = np.nonzero(near[amb])
+        r = amb[r]
+        self.opened += len(r)
+        d = self.exact(qb[r], j)
+        order = np.lexsort((j, d, r))  # by row, then distance, then index
+        r, j = r[order], j[order]
+        first = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
+        out = j0.copy()
+        out[r[first]] = j[first]
+        return out
+
+    def ranks(
+        self, e: NDArray[np.float32], qb: NDArray[np.int64], t: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """1-based float64 ranks of the targets ``t`` (ties by index) and their ``d``."""
+        dt = self.exact(qb, t)
+        lo, hi = self._e_bounds(qb, dt)
+        below = _row_count(e < lo[:, None])
+        upto = _row_count(e <= hi[:, None])
+        rank = below + 1
+        amb = np.flatnonzero(upto - below > 1)  # more than t itself inside the band
+        if amb.size:
+            sub = e[amb]
+            r, j = np.nonzero((sub >= lo[amb, None]) & (sub <= hi[amb, None]))
+            r = amb[r]
+            self.opened += len(r)
+            d, dr, tr = self.exact(qb[r], j), dt[r], t[r]
+            closer = ((d < dr) | ((d == dr) & (j < tr))) & (j != tr)
+            rank += np.bincount(r[closer], minlength=len(e))
+        return rank, dt
 
 
 def random_queries(
@@ -492,13 +640,29 @@ def match_statistics(
     if negatives == "sampled":
         if n_negatives < 1:
             raise ValueError(f"n_negatives must be >= 1, got {n_negatives}")
-        neg_idx = _sample_negatives(rng, m, g, None, n_negatives)
-        if near is not None:
-            neg_idx = _resample_near_misses(rng, m, g, None, neg_idx, near)
-        if s is not None:
-            neg_idx_sym = _sample_negatives(rng, m, g, s, n_negatives)
+        key = None
+        if near is None and isinstance(seed, (int, np.integer)):
+            # the draws depend only on these: every method of a pair (and, with FAUST's
+            # identity ground truth, every pair of a target) draws the same negatives
+            h = hashlib.blake2b(g.tobytes(), digest_size=16)
+            if s is not None:
+                h.update(s.tobytes())
+            key = (int(seed), m, n_negatives, s is not None, h.hexdigest())
+        if key is not None and _NEGATIVES_MEMO.get("key") == key:
+            neg_idx, neg_idx_sym = _NEGATIVES_MEMO["value"]
+        else:
+            neg_idx = _sample_negatives(rng, m, g, None, n_negatives)
             if near is not None:
-                neg_idx_sym = _resample_near_misses(rng, m, g, s, neg_idx_sym, near)
+                neg_idx = _resample_near_misses(rng, m, g, None, neg_idx, near)
+            if s is not None:
+                neg_idx_sym = _sample_negatives(rng, m, g, s, n_negatives)
+                if near is not None:
+                    neg_idx_sym = _resample_near_misses(rng, m, g, s, neg_idx_sym, near)
+            if key is not None:
+                for a in (neg_idx, neg_idx_sym):
+                    if a is not None:
+                        a.flags.writeable = False  # shared by later calls
+                _NEGATIVES_MEMO.update(key=key, value=(neg_idx, neg_idx_sym))
 
     ysq = np.einsum("ij,ij->i", y, y)
     cols = np.arange(m, dtype=np.int64)
@@ -520,9 +684,39 @@ def match_statistics(
         for name in ("neg", "pos", "neg_sym", "pos_sym"):
             hist[name] = np.zeros(n_bins, dtype=np.int64)
 
-    b = _block_rows(m, chunk_size)
-    for lo in range(0, nq, b):
-        sl = slice(lo, min(lo + b, nq))
+    # every statistic but the all-pairs histogram needs only comparisons within a row and a
+    # few distances: screen them in float32 and decide the rest in float64 (_Screen), unless
+    # the descriptors are too close for float32 (e.g. HKS, whose nearest neighbours lie at
+    # 1e-5 of the norms), which the first block shows by how many entries it had to open
+    screen = None
+    if negatives != "all":
+        screen = _Screen(x, y, np.einsum("ij,ij->i", x, x), ysq)
+        b = _block_rows(m, chunk_size, _SCREEN_ELEMENTS)
+    lo = 0
+    while lo < nq:
+        if screen is not None:
+            sl = slice(lo, min(lo + b, nq))
+            qb = q[sl]
+            e = screen.block(qb)
+            mb = screen.argmin(e, qb)
+            rb, dt = screen.ranks(e, qb, g[sl])
+            if s is not None:
+                rbs, dts = screen.ranks(e, qb, s[sl])
+            if lo == 0 and screen.opened > _SCREEN_MAX_OPEN * len(qb):
+                log.debug("float32 screen opened %d of %d entries: float64 distances",
+                          screen.opened, e.size)
+                screen = None
+                continue
+            matches[sl], ranks[sl], d_pos[sl] = mb, rb, np.sqrt(dt)
+            if s is not None:
+                ranks_m[sl], d_pos_m[sl] = rbs, np.sqrt(dts)
+            for dn, idx in ((d_neg, neg_idx), (d_neg_s, neg_idx_sym)):
+                if dn is not None:
+                    dn[sl] = np.sqrt(screen.exact_rows(qb, idx[sl]))
+            lo = sl.stop
+            continue
+        sl = slice(lo, min(lo + _block_rows(m, chunk_size), nq))
+        lo = sl.stop
         d = _sq_dists(x[q[sl]], y, ysq)
         rows = np.arange(len(d))
         gb = g[sl]
@@ -797,13 +991,18 @@ def roc_from_distances(pos: ArrayLike, neg: ArrayLike) -> RocCurve:
     RocCurve
         One point per distinct distance plus (0, 0); TPR(t) = #{pos ≤ t}/p, FPR likewise.
     """
-    p = np.sort(np.asarray(pos, np.float64).ravel())
-    ng = np.sort(np.asarray(neg, np.float64).ravel())
+    p = np.asarray(pos, np.float64).ravel()
+    ng = np.asarray(neg, np.float64).ravel()
     if p.size == 0 or ng.size == 0:
         raise ValueError(f"an ROC needs positives and negatives, got {p.size} and {ng.size}")
-    thr = np.unique(np.concatenate([p, ng]))
-    tpr = np.searchsorted(p, thr, side="right") / p.size
-    fpr = np.searchsorted(ng, thr, side="right") / ng.size
+    # one sort of all distances; the last copy of each distinct value is a threshold, and
+    # the positives are counted where they land among the thresholds
+    v = np.sort(np.concatenate([p, ng]))
+    last = np.flatnonzero(np.r_[v[1:] != v[:-1], True])
+    thr = v[last]
+    n_pos = np.cumsum(np.bincount(np.searchsorted(thr, p), minlength=len(thr)))
+    tpr = n_pos / p.size
+    fpr = (last + 1 - n_pos) / ng.size
     return RocCurve(
         np.concatenate([[0.0], fpr]),
         np.concatenate([[0.0], tpr]),
@@ -990,7 +1189,7 @@ def pair_errors(
     s = np.asarray(gt_sym, dtype=np.int64)
     if s.shape != g.shape:
         raise ValueError(f"gt_sym must have shape {g.shape}, got {s.shape}")
-    lookup.prefetch(np.union1d(g, s))
+    lookup.prefetch(np.concatenate([g, s]))  # one source set (prefetch takes the unique ones)
     return GeodesicErrors(
         lookup.pairwise(g, mt) / z, lookup.pairwise(s, mt) / z, lookup.pairwise(g, s) / z
     )

@@ -455,6 +455,7 @@ def evaluate_methods(
     pairs: Iterable[Pair],
     *,
     progress: bool = True,
+    jobs: int = 1,
     **pair_kw: Any,
 ) -> EvaluationResults:
     """Evaluate every method on every pair.
@@ -467,6 +468,11 @@ def evaluate_methods(
     pairs : iterable of :class:`Pair`
         Ordering pairs by target shape keeps each target's geodesic rows reused.
     progress : show a tqdm bar over pairs (default True).
+    jobs : worker processes (default 1: in this process). With more, the pairs are split
+        into groups sharing a geodesic lookup (one target shape), each group evaluated in a
+        worker with one BLAS thread, which also computes or loads that target's geodesic
+        rows; the records come back in the serial order and are identical to it. Needs
+        mapping (not callable) descriptor sources.
     **pair_kw : passed to :func:`evaluate_pair` (``negatives``, ``seed``, ``symmetric``, ...).
 
     Returns
@@ -477,6 +483,8 @@ def evaluate_methods(
     methods = list(descriptors)
     if not methods:
         raise ValueError("no methods to evaluate")
+    if jobs > 1 and len(pairs) > 1:
+        return _in_workers("methods", descriptors, pairs, jobs, progress, pair_kw)
     from tqdm import tqdm
 
     records: list[PairRecord] = []
@@ -505,6 +513,7 @@ def evaluate_maps(
     pairs: Iterable[Pair],
     *,
     progress: bool = True,
+    jobs: int = 1,
     **map_kw: Any,
 ) -> EvaluationResults:
     """Evaluate methods that output vertex maps X -> Y (see :func:`evaluate_point_map`).
@@ -515,6 +524,7 @@ def evaluate_maps(
         The match on Y of every vertex of X (the pair's ``queries`` select the rows).
     pairs : iterable of :class:`Pair`
     progress : show a tqdm bar over pairs.
+    jobs : worker processes, as in :func:`evaluate_methods` (mapping sources only).
     **map_kw : passed to :func:`evaluate_point_map` (``symmetric``, ``flip_exclusion``, ...).
 
     Returns
@@ -526,6 +536,8 @@ def evaluate_maps(
     pairs = list(pairs)
     if not maps:
         raise ValueError("no methods to evaluate")
+    if jobs > 1 and len(pairs) > 1:
+        return _in_workers("maps", maps, pairs, jobs, progress, map_kw)
     from tqdm import tqdm
 
     records: list[PairRecord] = []
@@ -536,6 +548,62 @@ def evaluate_maps(
                                      queries=p.queries, **map_kw)
             records.append(_record(method, p, res))
     return EvaluationResults(records)
+
+
+def _in_workers(
+    kind: str,
+    sources: Mapping[str, Any],
+    pairs: list[Pair],
+    jobs: int,
+    progress: bool,
+    kw: dict[str, Any],
+) -> EvaluationResults:
+    """:func:`evaluate_methods` (``kind="methods"``) or :func:`evaluate_maps` (``"maps"``) of
+    ``pairs`` in ``jobs`` processes, one task per geodesic lookup (target shape)."""
+    from tqdm import tqdm
+
+    from torch_awft._pool import process_pool
+
+    for method, src in sources.items():
+        if not isinstance(src, Mapping):
+            raise ValueError(f"jobs > 1 needs a mapping of arrays for method {method!r}, "
+                             f"got {type(src).__name__} (a callable cannot cross processes)")
+    groups: dict[int, list[int]] = {}
+    for i, p in enumerate(pairs):
+        groups.setdefault(id(p.geodesic), []).append(i)
+    tasks = []
+    for idx in groups.values():
+        ps = [pairs[i] for i in idx]
+        keys = {p.label for p in ps} if kind == "maps" else {n for p in ps for n in (p.x, p.y)}
+        sub = {m: {k: src[k] for k in keys if k in src} for m, src in sources.items()}
+        tasks.append((idx, sub, ps))
+    out: list[list[PairRecord] | None] = [None] * len(pairs)
+    with process_pool(min(jobs, len(tasks))) as pool, tqdm(
+        total=len(pairs), desc="evaluate" if kind == "methods" else "evaluate maps",
+        unit="pair", disable=not progress,
+    ) as bar:
+        futures = {pool.submit(_evaluate_group, kind, sub, ps, kw): idx for idx, sub, ps in tasks}
+        from concurrent.futures import as_completed
+
+        for fut in as_completed(futures):
+            idx = futures[fut]
+            recs = fut.result()
+            n_methods = len(recs) // len(idx)
+            for k, i in enumerate(idx):
+                out[i] = recs[k * n_methods : (k + 1) * n_methods]
+            bar.update(len(idx))
+    return EvaluationResults([r for group in out for r in group])
+
+
+def _evaluate_group(
+    kind: str, sources: Mapping[str, Any], pairs: list[Pair], kw: dict[str, Any]
+) -> list[PairRecord]:
+    """One worker task of :func:`_in_workers` (one BLAS thread)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        fn = evaluate_methods if kind == "methods" else evaluate_maps
+        return fn(sources, pairs, progress=False, **kw).records
 
 
 @dataclass
