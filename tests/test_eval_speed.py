@@ -1,0 +1,160 @@
+"""The fast evaluation paths give the numbers of the plain float64 computation.
+
+* the float32-screened distances of ``match_statistics`` against a brute-force float64
+  reference (the formula of the previous implementation) on descriptors with ties, duplicates
+  and near-identical rows;
+* whole reports (``pairs.csv``, ``summary.md``, ``curves.csv``) of synthetic humans from the
+  screened path and from the float64 block path, byte for byte;
+* ``evaluate_methods(jobs=2)`` against ``jobs=1``; the ROC against the np.unique formula;
+  geodesic solvers that cross processes without their rows.
+"""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from torch_awft.eval import GeodesicSolver, evaluate_methods, match_statistics
+from torch_awft.eval import matching as matching_mod
+from torch_awft.eval.matching import normalize_descriptors, roc_from_distances
+
+
+def _reference(x, y, gt, gs, q):
+    """matches, ranks and distances from the full float64 matrix (the old formula)."""
+    x, y = normalize_descriptors(x), normalize_descriptors(y)
+    xb = x[q]
+    d = (np.einsum("ij,ij->i", xb, xb)[:, None] + np.einsum("ij,ij->i", y, y)[None, :])
+    d -= 2.0 * (xb @ y.T)
+    np.maximum(d, 0.0, out=d)
+    rows = np.arange(len(q))
+    cols = np.arange(d.shape[1])
+
+    def rank(t):
+        dt = d[rows, t][:, None]
+        return (np.sum(d < dt, axis=1) + np.sum((d == dt) & (cols < t[:, None]), axis=1) + 1)
+
+    return np.argmin(d, axis=1), rank(gt), rank(gs), d
+
+
+def _cases():
+    rng = np.random.default_rng(3)
+    n = 700
+    base = rng.standard_normal((n, 12))
+    yield "noisy", base, base + 0.2 * rng.standard_normal(base.shape), None
+    # quantised values: many exact ties in distance, broken by index
+    yield "ties", np.round(rng.standard_normal((n, 4))), np.round(rng.standard_normal((n, 4))), None
+    dup = base + 0.1 * rng.standard_normal(base.shape)
+    dup[100:160] = dup[40]  # duplicated target rows (identical distances)
+    yield "duplicates", base, dup, rng.integers(0, n, 900)
+    # two tight clusters far apart (like HKS, whose neighbours differ by 1e-5 of the
+    # norms): float32 cannot separate the rows of a cluster
+    centre = np.where(np.arange(n)[:, None] < n // 2, 1.0, -1.0) * rng.standard_normal(30)
+    near = centre + 1e-5 * rng.standard_normal((n, 30))
+    yield "near-identical", near, near[::-1] + 1e-6 * rng.standard_normal(near.shape), None
+
+
+@pytest.mark.parametrize("case", list(_cases()), ids=lambda c: c[0])
+def test_screen_matches_float64_reference(case):
+    _, x, y, q = case
+    n = len(x)
+    q = np.arange(n) if q is None else q
+    rng = np.random.default_rng(0)
+    gt, gs = rng.permutation(n)[q], rng.permutation(n)[q]
+    st = match_statistics(x, y, gt, gt_sym=gs, queries=q, n_negatives=30)
+    m, r, rs, d = _reference(x, y, gt, gs, q)
+    np.testing.assert_array_equal(st.matches, m)
+    np.testing.assert_array_equal(st.ranks, r)
+    np.testing.assert_array_equal(st.ranks_mirror, rs)
+    rows = np.arange(len(q))
+    np.testing.assert_allclose(st.d_pos, np.sqrt(d[rows, gt]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(st.d_neg, np.sqrt(d[rows[:, None], st.neg_targets]),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_screen_is_used_and_falls_back(monkeypatch):
+    """Well-separated descriptors never form a float64 block; near-identical ones do."""
+    calls = []
+    real = matching_mod._sq_dists
+    monkeypatch.setattr(matching_mod, "_sq_dists", lambda *a: calls.append(1) or real(*a))
+    cases = {c[0]: c for c in _cases()}
+    _, x, y, _ = cases["noisy"]
+    match_statistics(x, y, np.arange(len(x)))
+    assert not calls
+    _, x, y, _ = cases["near-identical"]
+    match_statistics(x, y, np.arange(len(x)))
+    assert calls
+
+
+def test_roc_matches_unique_formula():
+    rng = np.random.default_rng(5)
+    for pos, neg in [(rng.random(300), rng.random(5000) + 0.2),
+                     (np.round(rng.random(200) * 10), np.round(rng.random(900) * 15)),
+                     (np.zeros(4), np.zeros(7))]:
+        r = roc_from_distances(pos, neg)
+        p, ng = np.sort(pos), np.sort(neg)
+        thr = np.unique(np.concatenate([p, ng]))
+        np.testing.assert_array_equal(r.thresholds[1:], thr)
+        np.testing.assert_array_equal(r.tpr[1:], np.searchsorted(p, thr, side="right") / p.size)
+        np.testing.assert_array_equal(r.fpr[1:], np.searchsorted(ng, thr, side="right") / ng.size)
+
+
+@pytest.fixture(scope="module")
+def humans(tmp_path_factory):
+    """Synthetic humans (602 vertices): AWFT and HKS descriptors, pairs with heat geodesics."""
+    from torch_awft.correspondence import describe_samples, evaluation_pairs
+    from torch_awft.data import SyntheticHumans
+
+    ds = SyntheticHumans(n_subjects=2, n_poses=2, resolution=1, seed=0)
+    samples = [ds[i] for i in range(len(ds))]
+    desc = describe_samples(samples, ["awft", "hks"], cache=tmp_path_factory.mktemp("b"),
+                            progress=False)
+    idx = [(0, 1), (2, 1), (3, 1), (1, 2), (0, 3)]
+    pairs = evaluation_pairs(samples, idx, geodesic_cache=tmp_path_factory.mktemp("g"))
+    return desc, pairs
+
+
+def test_report_same_as_float64_path(humans, tmp_path, monkeypatch):
+    desc, pairs = humans
+    new = evaluate_methods(desc, pairs, progress=False)
+    new.write(tmp_path / "new")
+    monkeypatch.setattr(matching_mod, "_SCREEN_MAX_OPEN", -1)  # every pair in float64 blocks
+    old = evaluate_methods(desc, pairs, progress=False)
+    old.write(tmp_path / "old")
+    for f in ("pairs.csv", "summary.csv", "summary.md", "curves.csv"):
+        assert (tmp_path / "new" / f).read_bytes() == (tmp_path / "old" / f).read_bytes(), f
+    s = new.summary()["awft"]
+    assert 0 < s["cmc@1"] <= 1 and 0.5 < s["roc_auc"] <= 1 and s["mean_error"] > 0
+
+
+def test_jobs_give_the_serial_records(humans):
+    desc, pairs = humans
+    serial = evaluate_methods(desc, pairs, progress=False)
+    par = evaluate_methods(desc, pairs, progress=False, jobs=2)
+    assert [(r.method, r.pair) for r in par.records] == [(r.method, r.pair)
+                                                         for r in serial.records]
+    for a, b in zip(serial.records, par.records, strict=True):
+        assert a.metrics.keys() == b.metrics.keys()
+        np.testing.assert_array_equal(list(a.metrics.values()), list(b.metrics.values()))
+        for k in a.curves:
+            np.testing.assert_array_equal(a.curves[k][1], b.curves[k][1])
+    with pytest.raises(ValueError, match="mapping"):
+        evaluate_methods({"f": lambda s: desc["awft"][s]}, pairs, progress=False, jobs=2)
+
+
+def test_solver_pickles_without_rows_and_serves_full_rows():
+    import trimesh
+
+    tm = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(tm.vertices), np.asarray(tm.faces)
+    s = GeodesicSolver(v, f, "heat")
+    full = s.rows()
+    back = pickle.loads(pickle.dumps(s))
+    assert len(back._src) == 0 and back.key == s.key
+    rng = np.random.default_rng(1)
+    a, b = rng.integers(0, len(v), 50), rng.integers(0, len(v), 50)
+    expect = full[a, b].astype(np.float64)
+    expect[a == b] = 0.0
+    np.testing.assert_array_equal(s.pairwise(a, b), expect)  # all rows held
+    np.testing.assert_allclose(back.pairwise(a, b), expect)  # recomputed after unpickling
