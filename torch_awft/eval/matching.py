@@ -238,24 +238,27 @@ class _Screen:
     defined on the float64 squared distances ``d = (‖x‖² + ‖y‖²) − 2 x·y`` (clamped at 0) of
     :func:`_sq_dists`. Computing them all in float64 costs a float64 matrix product and many
     float64 passes over each (q, M) block. Here each block is computed once in float32 as
-    ``e = ‖y‖² − 2 x·y`` (scaled by a power of two, one augmented matrix product, the row
-    constant ‖x‖² dropped since it orders nothing within a row), and every comparison is
-    decided from ``e`` where the bound ``|e − s²(d − ‖x‖²)| ≤ δ`` makes it certain; the few
-    entries inside the band are recomputed in float64 (:func:`_exact_sq`) and compared there.
-    The results are those of the float64 computation (up to float64 rounding of the
-    recomputed entries against a different summation order, which only matters for
-    distances equal to the last bit).
+    ``e = s²(‖y − c‖² − 2 (x − c)·(y − c))`` (one augmented matrix product; c the mean
+    descriptor, a common shift that leaves distances unchanged and removes the cancellation
+    of large norms; s a power of two; the row constant ‖x − c‖² dropped, as it orders nothing
+    within a row), and every comparison is decided from ``e`` where the bound
+    ``|e − s²(d − ‖x − c‖²)| ≤ δ`` makes it certain; the few entries inside the band are
+    recomputed in float64 (:func:`_exact_sq`) and compared there. The decisions are those of
+    the float64 computation, up to float64 rounding of the recomputed entries against another
+    summation order, which only matters for distances equal in their last bits.
 
     Bound: the float32 product of the (C + 1)-term augmented rows carries an error of at most
-    ``(γ_{C+1} + 2u)(s²‖x‖² + 2 s²‖y‖²)`` with u = 2⁻²⁴ (inputs rounded to float32, any
-    summation order, FMA or not); δ doubles it for the float64 side and the rounding of the
-    thresholds, using max‖y‖² for all columns.
+    ``(γ_{C+1} + 2u)(s²‖x − c‖² + 2 s²‖y − c‖²)`` with u = 2⁻²⁴ (inputs rounded to float32,
+    any summation order, FMA or not); δ doubles it and adds the float64 error of ``d``
+    itself. The targets are sorted by ‖y − c‖² and cut into a few column ranges, each with
+    the bound of its largest norm, so that a few large descriptors do not widen every band.
     """
+
+    #: Quantiles of ‖y − c‖² at which the sorted targets are cut into column ranges.
+    CUTS = (0.5, 0.8, 0.95)
 
     def __init__(self, x: NDArray, y: NDArray, xsq: NDArray, ysq: NDArray) -> None:
         c = x.shape[1]
-        # distances do not change under a common shift; centring removes the cancellation
-        # of large ‖x‖², ‖y‖² against 2 x·y (descriptors of one sign) and so shrinks the bound
         mid = 0.5 * (x.mean(axis=0) + y.mean(axis=0))
         xc, yc = x - mid, y - mid
         amax = max(float(np.abs(xc).max(initial=0.0)), float(np.abs(yc).max(initial=0.0)))
@@ -264,26 +267,33 @@ class _Screen:
         xc *= scale
         yc *= scale
         xcsq, ycsq = np.einsum("ij,ij->i", xc, xc), np.einsum("ij,ij->i", yc, yc)
+        self.perm = np.argsort(ycsq, kind="stable")  # column k of a block is target perm[k]
         self.xa = np.empty((len(x), c + 1), dtype=np.float32)
         self.xa[:, :c] = xc
         self.xa[:, c] = 1.0
         self.ya = np.empty((len(y), c + 1), dtype=np.float32)
-        self.ya[:, :c] = -2.0 * yc
-        self.ya[:, c] = ycsq
+        self.ya[:, :c] = -2.0 * yc[self.perm]
+        self.ya[:, c] = ycsq[self.perm]
+        m = len(y)
+        edges = sorted({0, m, *(int(round(q * m)) for q in self.CUTS)})
+        self.ranges = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+        ymax = np.array([ycsq[self.perm[r.stop - 1]] for r in self.ranges])
         u, u64, k = 2.0**-24, 2.0**-53, c + 1
         gamma = k * u / (1 - k * u)
         s2 = scale * scale
-        # e_ij ≈ s²(d_ij − ‖x_i − mid‖²); the float32 error, plus the float64 error of d itself
-        # (uncentred norms), doubled; 2^-100 for float32 products that underflow
-        self.delta = 2.0 * (gamma + 2.0 * u) * (xcsq + 2.0 * float(ycsq.max(initial=0.0)))
-        self.delta += 2.0 * (c + 4) * u64 * s2 * (xsq + float(ysq.max(initial=0.0))) + 2.0**-100
+        # δ (n, ranges): float32 error, doubled, + the float64 error of d (uncentred norms)
+        # + 2^-100 for float32 products that underflow
+        self.delta = 2.0 * (gamma + 2.0 * u) * (xcsq[:, None] + 2.0 * ymax[None, :])
+        self.delta += 2.0 * (c + 4) * u64 * s2 * (xsq + float(ysq.max(initial=0.0)))[:, None]
+        self.delta += 2.0**-100
         self.s2 = s2
-        self.xoff = xcsq / s2  # ‖x_i − mid‖², the row constant e leaves out
+        self.xoff = xcsq / s2  # ‖x_i − c‖², the row constant e leaves out
         self.x, self.y, self.xsq, self.ysq = x, y, xsq, ysq
         self.opened = 0  # entries recomputed in float64 so far
 
     def block(self, qb: NDArray[np.int64]) -> NDArray[np.float32]:
-        """``e`` of the queries ``qb`` against every target, ``(b, M)`` float32."""
+        """``e`` of the queries ``qb`` against every target (columns in ``perm`` order),
+        ``(b, M)`` float32."""
         return self.xa[qb] @ self.ya.T
 
     def exact(self, i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -301,32 +311,39 @@ class _Screen:
             out[lo : lo + 32] = (self.xsq[qs, None] + self.ysq[js]) - 2.0 * g
         return np.maximum(out, 0.0, out=out)
 
-    def _e_bounds(self, qb: NDArray[np.int64], d: NDArray) -> tuple[NDArray, NDArray]:
-        """float32 thresholds (lo, hi) with lo ≤ s²(d − ‖x‖²) − δ and hi ≥ s²(d − ‖x‖²) + δ."""
-        mid = (d - self.xoff[qb]) * self.s2
-        dl = self.delta[qb]
-        lo = np.nextafter((mid - dl).astype(np.float32), np.float32(-np.inf))
-        hi = np.nextafter((mid + dl).astype(np.float32), np.float32(np.inf))
-        return lo, hi
+    def _open(self, e, qb, lo, hi, rows):
+        """``(row, target)`` of the entries with lo ≤ e ≤ hi in ``rows`` (thresholds
+        ``(b, ranges)``), original target indices."""
+        rs, js = [], []
+        for c, cr in enumerate(self.ranges):
+            sub = e[rows, cr]
+            r, j = np.nonzero((sub >= lo[rows, c, None]) & (sub <= hi[rows, c, None]))
+            rs.append(rows[r])
+            js.append(self.perm[cr.start + j])
+        r, j = np.concatenate(rs), np.concatenate(js)
+        self.opened += len(r)
+        return r, j
 
     def argmin(self, e: NDArray[np.float32], qb: NDArray[np.int64]) -> NDArray[np.int64]:
         """The float64 nearest neighbour (first minimum) of each row of the block."""
-        j0 = np.argmin(e, axis=1)
+        k0 = np.argmin(e, axis=1)
         rows = np.arange(len(e))
-        cut = e[rows, j0].astype(np.float64) + 2.0 * self.delta[qb]
-        cut = np.nextafter(cut.astype(np.float32), np.float32(np.inf))
-        near = e <= cut[:, None]
-        amb = np.flatnonzero(_row_count(near) > 1)
+        dl = self.delta[qb]
+        c0 = np.searchsorted([cr.stop for cr in self.ranges], k0, side="right")
+        # the true minimum j* has e_j* ≤ e_k0 + δ(k0) + δ(j*)
+        cut = e[rows, k0].astype(np.float64)[:, None] + dl[rows, c0][:, None] + dl
+        hi = np.nextafter(cut.astype(np.float32), np.float32(np.inf))
+        n = sum(_row_count(e[:, cr] <= hi[:, c, None]) for c, cr in enumerate(self.ranges))
+        out = self.perm[k0]
+        amb = np.flatnonzero(n > 1)
         if amb.size == 0:
-            return j0
-        r, j = np.nonzero(near[amb])
-        r = amb[r]
-        self.opened += len(r)
+            return out
+        lo = np.full_like(hi, -np.inf)
+        r, j = self._open(e, qb, lo, hi, amb)
         d = self.exact(qb[r], j)
         order = np.lexsort((j, d, r))  # by row, then distance, then index
         r, j = r[order], j[order]
         first = np.flatnonzero(np.r_[True, r[1:] != r[:-1]])
-        out = j0.copy()
         out[r[first]] = j[first]
         return out
 
@@ -335,16 +352,19 @@ class _Screen:
     ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
         """1-based float64 ranks of the targets ``t`` (ties by index) and their ``d``."""
         dt = self.exact(qb, t)
-        lo, hi = self._e_bounds(qb, dt)
-        below = _row_count(e < lo[:, None])
-        upto = _row_count(e <= hi[:, None])
+        mid = ((dt - self.xoff[qb]) * self.s2)[:, None]
+        dl = self.delta[qb]
+        lo = np.nextafter((mid - dl).astype(np.float32), np.float32(-np.inf))
+        hi = np.nextafter((mid + dl).astype(np.float32), np.float32(np.inf))
+        below = upto = 0
+        for c, cr in enumerate(self.ranges):
+            sub = e[:, cr]
+            below = below + _row_count(sub < lo[:, c, None])
+            upto = upto + _row_count(sub <= hi[:, c, None])
         rank = below + 1
         amb = np.flatnonzero(upto - below > 1)  # more than t itself inside the band
         if amb.size:
-            sub = e[amb]
-            r, j = np.nonzero((sub >= lo[amb, None]) & (sub <= hi[amb, None]))
-            r = amb[r]
-            self.opened += len(r)
+            r, j = self._open(e, qb, lo, hi, amb)
             d, dr, tr = self.exact(qb[r], j), dt[r], t[r]
             closer = ((d < dr) | ((d == dr) & (j < tr))) & (j != tr)
             rank += np.bincount(r[closer], minlength=len(e))
