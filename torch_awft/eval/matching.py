@@ -12,10 +12,13 @@ Conventions
 * Descriptor distances are Euclidean after :func:`normalize_descriptors` (default: each
   column divided by its Euclidean norm over the vertices of its own shape, protocols §3.2/§3.4,
   the same rule for every method; ``normalize="zscore"`` or ``"none"`` as alternatives).
-* Distances are computed in float64 blocks of ``chunk_size`` queries × M targets (the default
-  keeps a block near 16 MB); no N × M array is ever formed beyond one block. Exact ranks need
-  every distance, so blocked matrix products are used rather than a k-d tree (which degrades
-  in the 50–500 dimensions of spectral descriptors).
+* Distances are computed in blocks of ``chunk_size`` queries × M targets; no N × M array is
+  ever formed beyond one block. Exact ranks need every distance, so blocked matrix products
+  are used rather than a k-d tree (which degrades in the 50–500 dimensions of spectral
+  descriptors). :func:`match_statistics` screens each block in float32 with a rigorous error
+  bound and decides the uncertain comparisons in float64, so its matches, ranks and ROC are
+  those of the float64 distances (``_Screen``); descriptors too close for float32 (e.g. HKS)
+  and ``negatives="all"`` use float64 blocks throughout.
 * Ranks are 1-based; ties are broken by vertex index (a lower index ranks first).
 
 Metrics
@@ -468,7 +471,8 @@ class MatchStatistics:
     d_neg, d_neg_sym : ndarray of shape (q, k), float64, or None
         Sampled negative distances (exact / symmetric negative set).
     neg_targets, neg_targets_sym : ndarray of shape (q, k), int64, or None
-        The sampled negative target vertices behind ``d_neg`` / ``d_neg_sym``.
+        The sampled negative target vertices behind ``d_neg`` / ``d_neg_sym`` (read-only:
+        the same seeded draw is shared by later calls with the same ground truth).
     hist_edges : ndarray of shape (b + 1,) or None
         Histogram bin edges for ``negatives="all"``; ``hist_neg``, ``hist_pos``,
         ``hist_neg_sym``, ``hist_pos_sym`` are ``(b,) int64`` counts.
