@@ -112,11 +112,22 @@ def humans(tmp_path_factory):
                             progress=False)
     idx = [(0, 1), (2, 1), (3, 1), (1, 2), (0, 3)]
     pairs = evaluation_pairs(samples, idx, geodesic_cache=tmp_path_factory.mktemp("g"))
-    return desc, pairs
+    return desc, pairs, samples
+
+
+def test_describe_jobs_give_the_serial_descriptors(humans, tmp_path):
+    from torch_awft.correspondence import describe_samples
+
+    desc, _, samples = humans
+    par = describe_samples(samples, ["awft", "hks"], cache=tmp_path, progress=False, jobs=2)
+    for m in ("awft", "hks"):
+        assert par[m].keys() == desc[m].keys()
+        for k in desc[m]:
+            np.testing.assert_array_equal(par[m][k], desc[m][k])
 
 
 def test_report_same_as_float64_path(humans, tmp_path, monkeypatch):
-    desc, pairs = humans
+    desc, pairs, _ = humans
     new = evaluate_methods(desc, pairs, progress=False)
     new.write(tmp_path / "new")
     monkeypatch.setattr(matching_mod, "_SCREEN_MAX_OPEN", -1)  # every pair in float64 blocks
@@ -129,7 +140,7 @@ def test_report_same_as_float64_path(humans, tmp_path, monkeypatch):
 
 
 def test_jobs_give_the_serial_records(humans):
-    desc, pairs = humans
+    desc, pairs, _ = humans
     serial = evaluate_methods(desc, pairs, progress=False)
     par = evaluate_methods(desc, pairs, progress=False, jobs=2)
     assert [(r.method, r.pair) for r in par.records] == [(r.method, r.pair)

@@ -439,8 +439,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geodesic-cache", help="folder of cached geodesic rows (computed once "
                                            "per target shape, 190 MB for a FAUST shape)")
     p.add_argument("--jobs", type=int, default=1,
-                   help="worker processes for the nn evaluation, one target shape each "
-                        "(default 1)")
+                   help="worker processes describing the shapes and evaluating the nn pipeline "
+                        "(one target shape each; default 1)")
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
     p.add_argument("--pipeline", default="nn",
                    help="comma list of nn (default), fmap, fmap+zoomout, fmap+orient, "

@@ -93,11 +93,14 @@ def describe_samples(
     frames: str = "aligned",
     cache: Any = None,
     progress: bool = True,
+    jobs: int = 1,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Descriptors ``{method: {shape name: (N, C) float64}}`` of dataset samples.
 
     Each sample's bases are computed once (through the precompute cache) and shared by all
     methods; a method ``awft+head:PATH`` applies the checkpointed head to ``awft``.
+    With ``jobs > 1`` the shapes are described in that many worker processes (one thread
+    each); the descriptors are the same.
     """
     from tqdm import tqdm
 
@@ -105,18 +108,45 @@ def describe_samples(
     presets = {m: method_preset(m) for m in methods}
     heads = {m: _load_head(m.split(":", 1)[1]) for m in methods if "+head:" in m}
     out: dict[str, dict[str, np.ndarray]] = {m: {} for m in methods}
-    for s in tqdm(samples, desc="describe", unit="shape", disable=not progress):
-        bases = _bases_for(s, frames, cache)
-        memo: dict[str, np.ndarray] = {}
+    wanted = list(dict.fromkeys(presets.values()))
+    bar = tqdm(total=len(samples), desc="describe", unit="shape", disable=not progress)
+    if jobs > 1 and len(samples) > 1:
+        from torch_awft._pool import process_pool
+
+        with process_pool(min(jobs, len(samples))) as pool:
+            futures = [pool.submit(_describe_one, s, wanted, frames, cache, True)
+                       for s in samples]
+            described = []
+            for fut in futures:
+                described.append(fut.result())
+                bar.update()
+    else:
+        described = []
+        for s in samples:
+            described.append(_describe_one(s, wanted, frames, cache))
+            bar.update()
+    bar.close()
+    for s, memo in zip(samples, described, strict=True):
         for m in methods:
-            p = presets[m]
-            if p not in memo:
-                memo[p], _ = compute_descriptor(s.mesh, p, frames=frames, bases=bases)
-            d = memo[p]
-            if m in heads:
-                d = _apply_head(heads[m], d)
-            out[m][s.name] = d
+            d = memo[presets[m]]
+            out[m][s.name] = _apply_head(heads[m], d) if m in heads else d
     return out
+
+
+def _describe_one(sample: Any, presets: Sequence[str], frames: str, cache: Any,
+                  single_thread: bool = False) -> dict[str, np.ndarray]:
+    """``{preset: (N, C) descriptor}`` of one sample, its bases shared by the presets (also
+    a worker task of :func:`describe_samples`)."""
+    if single_thread:
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        torch.set_num_threads(1)
+        with threadpool_limits(1):
+            return _describe_one(sample, presets, frames, cache)
+    bases = _bases_for(sample, frames, cache)
+    return {p: compute_descriptor(sample.mesh, p, frames=frames, bases=bases)[0]
+            for p in presets}
 
 
 def _bases_for(sample: Any, frames: str, cache: Any):
@@ -245,9 +275,9 @@ def run_evaluation(
     ``<method>+<pipeline>`` (``awft+fmap+zoomout``) with the geodesic metrics only;
     ``learned-fmap:PATH`` evaluates the checkpoint on its own descriptor method.
     ``fmap_settings`` is a :class:`~torch_awft.fmaps.FmapSettings` (its defaults when None).
-    ``jobs`` worker processes evaluate the ``nn`` pipeline, one target shape (geodesic
-    rows) per task (:func:`~torch_awft.eval.report.evaluate_methods`); the map pipelines run
-    in this process.
+    ``jobs`` worker processes describe the shapes and evaluate the ``nn`` pipeline, one
+    target shape (geodesic rows) per task (:func:`~torch_awft.eval.report.evaluate_methods`);
+    the map pipelines run in this process.
 
     Writes ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md``, ``timing.json``
     (with seconds per pair of each map pipeline) and PNG figures to ``out``; returns the
@@ -274,7 +304,7 @@ def run_evaluation(
         if not todo:
             continue
         got = describe_samples([samples[i] for i in used], todo, frames=fr, cache=cache,
-                               progress=progress)
+                               progress=progress, jobs=jobs)
         for m, d in got.items():
             label = m.split(":", 1)[0]  # "awft+head:PATH" is reported as "awft+head"
             name = f"{label}[{fr}]" if (len(frames) > 1 and m in aniso) else label
