@@ -73,6 +73,29 @@ def test_screen_matches_float64_reference(case):
                                rtol=1e-9, atol=1e-12)
 
 
+def test_repeated_queries_keep_positive_negative_ties():
+    """FAUST_r repeats query vertices: a pair (x_i, y_j) can be the positive of one query and
+    a sampled negative of another; both must get the same bits, as in one float64 block."""
+    rng = np.random.default_rng(8)
+    n, m = 300, 60
+    x = rng.standard_normal((n, 7))
+    y = x[:m] + 0.5 * rng.standard_normal((m, 7))
+    q = rng.integers(0, n, 2000)  # many queries per vertex
+    gt = rng.integers(0, m, len(q))  # one vertex, several queries, several ground truths
+    gs = rng.integers(0, m, len(q))
+    st = match_statistics(x, y, gt, gt_sym=gs, queries=q, n_negatives=40)
+    _, _, _, d = _reference(x, y, gt, gs, q)
+    rows = np.arange(len(q))
+    ref_pos, ref_neg = np.sqrt(d[rows, gt]), np.sqrt(d[rows[:, None], st.neg_targets])
+    # the reference ties, and the screened path reproduces them
+    assert np.isin(ref_pos, ref_neg).sum() > 100
+    np.testing.assert_array_equal(np.isin(st.d_pos, st.d_neg), np.isin(ref_pos, ref_neg))
+    a, b = st.roc(), roc_from_distances(ref_pos, ref_neg.ravel())
+    assert a.auc == b.auc and a.eer == b.eer
+    np.testing.assert_array_equal(a.tpr, b.tpr)
+    np.testing.assert_array_equal(a.fpr, b.fpr)
+
+
 def test_screen_is_used_and_falls_back(monkeypatch):
     """Well-separated descriptors never form a float64 block; near-identical ones do."""
     calls = []

@@ -228,10 +228,21 @@ def _row_count(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
 def _exact_sq(
     x: NDArray, y: NDArray, xsq: NDArray, ysq: NDArray, i: NDArray[np.int64], j: NDArray[np.int64]
 ) -> NDArray[np.float64]:
-    """Squared distances ``(k,)`` of the pairs (x[i_k], y[j_k]) by the formula of
-    :func:`_sq_dists` (float64, clamped at 0), for the entries the float32 screen leaves open."""
-    d = (xsq[i] + ysq[j]) - 2.0 * np.einsum("ij,ij->i", x[i], y[j])
-    return np.maximum(d, 0.0, out=d)
+    """float64 squared distances of the queries ``x[i]`` ``(b,)`` to the targets ``y[j]``
+    ``(b, k)``, by the formula of :func:`_sq_dists` (clamped at 0), shape ``(b, k)``.
+
+    Every entry goes through the same einsum reduction whatever its position, so one
+    (query vertex, target) pair gets the same bits wherever it occurs (as a positive of one
+    query and a sampled negative of another: FAUST_r repeats query vertices), as the entries
+    of one float64 block did. Sub-blocks of about 3200 pairs keep the gathered targets in
+    cache."""
+    out = np.empty(j.shape, dtype=np.float64)
+    step = max(1, 3200 // max(j.shape[1], 1))
+    for lo in range(0, len(i), step):
+        qs, js = i[lo : lo + step], j[lo : lo + step]
+        g = np.einsum("ikc,ic->ik", y[js], x[qs])
+        out[lo : lo + step] = (xsq[qs, None] + ysq[js]) - 2.0 * g
+    return np.maximum(out, 0.0, out=out)
 
 
 class _Screen:
@@ -300,19 +311,12 @@ class _Screen:
         return self.xa[qb] @ self.ya.T
 
     def exact(self, i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.float64]:
-        """float64 ``d`` of the pairs (query vertex i_k, target j_k)."""
-        return _exact_sq(self.x, self.y, self.xsq, self.ysq, i, j)
+        """float64 ``d`` of the pairs (query vertex i_k, target j_k), ``(k,)``."""
+        return _exact_sq(self.x, self.y, self.xsq, self.ysq, i, j[:, None])[:, 0]
 
     def exact_rows(self, qb: NDArray[np.int64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
-        """float64 ``d`` of each query ``qb[r]`` to the targets ``idx[r]``, ``(b, k)``.
-
-        Sub-blocks of 32 queries keep the gathered target rows in cache."""
-        out = np.empty(idx.shape, dtype=np.float64)
-        for lo in range(0, len(qb), 32):
-            qs, js = qb[lo : lo + 32], idx[lo : lo + 32]
-            g = np.matmul(self.y[js], self.x[qs, :, None])[..., 0]
-            out[lo : lo + 32] = (self.xsq[qs, None] + self.ysq[js]) - 2.0 * g
-        return np.maximum(out, 0.0, out=out)
+        """float64 ``d`` of each query ``qb[r]`` to the targets ``idx[r]``, ``(b, k)``."""
+        return _exact_sq(self.x, self.y, self.xsq, self.ysq, qb, idx)
 
     def _open(self, e, qb, lo, hi, rows):
         """``(row, target)`` of the entries with lo ≤ e ≤ hi in ``rows`` (thresholds
