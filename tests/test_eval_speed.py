@@ -192,3 +192,22 @@ def test_solver_pickles_without_rows_and_serves_full_rows():
     expect[a == b] = 0.0
     np.testing.assert_array_equal(s.pairwise(a, b), expect)  # all rows held
     np.testing.assert_allclose(back.pairwise(a, b), expect)  # recomputed after unpickling
+
+
+def test_negatives_memo_gives_the_fresh_draw():
+    rng = np.random.default_rng(2)
+    x, y = rng.standard_normal((200, 5)), rng.standard_normal((150, 5))
+    gt, gs = rng.integers(0, 150, 200), rng.integers(0, 150, 200)
+    matching_mod._NEGATIVES_MEMO.clear()
+    fresh = match_statistics(x, y, gt, gt_sym=gs, n_negatives=20, seed=3)
+    again = match_statistics(x * 2, y, gt, gt_sym=gs, n_negatives=20, seed=3)  # from the memo
+    np.testing.assert_array_equal(fresh.neg_targets, again.neg_targets)
+    np.testing.assert_array_equal(fresh.neg_targets_sym, again.neg_targets_sym)
+    other = match_statistics(x, y, gt, gt_sym=gs, n_negatives=20, seed=4)
+    assert not np.array_equal(other.neg_targets, fresh.neg_targets)
+    shifted = match_statistics(x, y, (gt + 1) % 150, gt_sym=gs, n_negatives=20, seed=3)
+    assert not np.array_equal(shifted.neg_targets, fresh.neg_targets)
+    matching_mod._NEGATIVES_MEMO.clear()
+    np.testing.assert_array_equal(
+        match_statistics(x * 2, y, gt, gt_sym=gs, n_negatives=20, seed=3).neg_targets,
+        fresh.neg_targets)

@@ -96,7 +96,7 @@ SYMMETRIC_MODES = ("per_map", "pointwise")
 
 log = logging.getLogger(__name__)
 
-#: The last seeded draw of sampled negatives ({"key": ..., "value": (neg, neg_sym)}).
+#: The last seeded draw of sampled negatives: {"last": (key, (neg, neg_sym))}.
 _NEGATIVES_MEMO: dict[str, Any] = {}
 
 _BLOCK_ELEMENTS = 1 << 21  # float64 elements per distance block (16 MB)
@@ -676,8 +676,9 @@ def match_statistics(
             if s is not None:
                 h.update(s.tobytes())
             key = (int(seed), m, n_negatives, s is not None, h.hexdigest())
-        if key is not None and _NEGATIVES_MEMO.get("key") == key:
-            neg_idx, neg_idx_sym = _NEGATIVES_MEMO["value"]
+        last = _NEGATIVES_MEMO.get("last")  # one (key, value) tuple: read atomically
+        if key is not None and last is not None and last[0] == key:
+            neg_idx, neg_idx_sym = last[1]
         else:
             neg_idx = _sample_negatives(rng, m, g, None, n_negatives)
             if near is not None:
@@ -690,7 +691,7 @@ def match_statistics(
                 for a in (neg_idx, neg_idx_sym):
                     if a is not None:
                         a.flags.writeable = False  # shared by later calls
-                _NEGATIVES_MEMO.update(key=key, value=(neg_idx, neg_idx_sym))
+                _NEGATIVES_MEMO["last"] = (key, (neg_idx, neg_idx_sym))
 
     ysq = np.einsum("ij,ij->i", y, y)
     cols = np.arange(m, dtype=np.int64)
