@@ -25,6 +25,7 @@ import argparse
 import filecmp
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -137,6 +138,13 @@ def main(argv=None) -> int:
     maps = {p.label: nearest_neighbours(desc[p.x], desc[p.y]) for p in evaluation_pairs(seq, pairs)}
     np.savez(files["maps"], **maps)
 
+    try:
+        return _compare(args, old, tmp, files)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _compare(args, old: Path, tmp: Path, files: dict) -> int:
     status = 0
     for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
         times: dict[str, list[dict]] = {"old": [], "new": []}
