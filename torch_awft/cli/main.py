@@ -81,6 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", help="precompute cache folder")
     p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"],
                    help="geodesic distances of the error curves (default heat)")
+    p.add_argument("--geodesic-cache", help="folder of cached geodesic rows (computed once "
+                                           "per target shape, 190 MB for a FAUST shape)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes describing the shapes and evaluating the nn pipeline "
+                        "(one target shape each; default 1)")
     p.add_argument("--limit-pairs", type=int, help="evaluate only the first N pairs")
     p.add_argument("--pairs", help="with --dataset FOLDER: text file of pairs 'A B' per line "
                                    "(shape names) instead of --protocol")
