@@ -73,6 +73,7 @@ from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.functions import LOG_OFFSETS, log_curvature
 from torch_awft.geometry.mesh import REPAIR_HELP, Mesh, load_mesh
+from torch_awft.geometry.mesh.topology import unique_edges as _edges
 
 __all__ = [
     "BASELINES",
@@ -112,13 +113,6 @@ BASELINES = ("mean_curvature", "hks", "mesh_saliency")
 MeshLike = Mesh | str | os.PathLike | tuple[NDArray, NDArray]
 Reading = Literal["support", "argmax"]
 _CHUNK_ELEMENTS = 2**22  # elements of the largest (rows × N) window block (32 MB in float64)
-
-
-def _edges(faces: NDArray) -> NDArray[np.int64]:
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    return e[e[:, 0] != e[:, 1]]
 
 
 # --------------------------------------------------------------------------------------------

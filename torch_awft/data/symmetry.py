@@ -33,6 +33,8 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from torch_awft.geometry.mesh.topology import vertex_adjacency
+
 __all__ = [
     "DEFAULT_SCHEDULE",
     "SymmetryPlane",
@@ -123,10 +125,7 @@ def fit_symmetry_plane(
 
 def _averaging_operator(faces: NDArray[np.int64], n: int) -> sp.csr_matrix:
     """Row-stochastic 1-ring averaging ``(N, N)`` csr (uniform neighbour weights)."""
-    i = faces.reshape(-1)
-    j = faces[:, [1, 2, 0]].reshape(-1)
-    a = sp.coo_matrix((np.ones(2 * i.size), (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
-    a.data[:] = 1.0
+    a = vertex_adjacency(faces, n)
     deg = np.asarray(a.sum(axis=1)).ravel()
     deg[deg == 0] = 1.0
     return sp.diags(1.0 / deg) @ a

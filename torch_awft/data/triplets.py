@@ -33,6 +33,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from torch_awft.data.base import ShapeDataset, ShapePair, make_pair
 from torch_awft.geometry.mesh import Mesh
+from torch_awft.geometry.mesh.topology import unique_edges
 
 __all__ = [
     "EdgeGeodesics",
@@ -94,8 +95,7 @@ class EdgeGeodesics:
             v = np.asarray(mesh, dtype=np.float64)
             f = np.asarray(faces, dtype=np.int64)
         n = v.shape[0]
-        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-        e = np.unique(np.sort(e, axis=1), axis=0)
+        e = unique_edges(f)
         w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
         self.n_vertices = n
         self.graph = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()

@@ -31,9 +31,10 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from torch_awft.geometry.mesh import manifold_cut
+from torch_awft.geometry.mesh.topology import vertex_adjacency
 from torch_awft.geometry.normals import peyre_normals
 
-__all__ = ["PrincipalCurvature", "principal_curvature", "vertex_adjacency"]
+__all__ = ["PrincipalCurvature", "principal_curvature"]
 
 CurvatureMode = Literal["reference", "robust"]
 
@@ -77,16 +78,6 @@ class PrincipalCurvature:
     def gaussian(self) -> NDArray[np.float64]:
         """Gaussian curvature ``kmin * kmax``, (N,)."""
         return self.kmin * self.kmax
-
-
-def vertex_adjacency(faces: NDArray, n_vertices: int) -> sp.csr_matrix:
-    """Symmetric 0/1 vertex adjacency of all face edges, (N, N) csr (orientation irrelevant)."""
-    i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    adj = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices)).tocsr()
-    adj = adj + adj.T
-    adj.data[:] = 1.0
-    return adj
 
 
 def _edges_reference(faces: NDArray, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:

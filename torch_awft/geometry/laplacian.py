@@ -17,17 +17,12 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from torch_awft.geometry.frames import FaceFrames
+from torch_awft.geometry.mesh.topology import face_areas
 from torch_awft.geometry.normals import length_scale
 
-__all__ = ["anisotropic_stiffness", "cotangent_stiffness", "face_areas", "lumped_mass"]
+__all__ = ["anisotropic_stiffness", "cotangent_stiffness", "lumped_mass"]
 
 _EPS = np.finfo(np.float64).eps
-
-
-def face_areas(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
-    """Triangle areas ``½‖(v_c − v_a) × (v_b − v_a)‖``, (F,) float64."""
-    v = vertices[faces]
-    return 0.5 * np.linalg.norm(np.cross(v[:, 2] - v[:, 0], v[:, 1] - v[:, 0]), axis=1)
 
 
 def lumped_mass(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
