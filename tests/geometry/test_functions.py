@@ -7,6 +7,7 @@ Data-free tests run on an icosphere with a cotangent Laplacian assembled here; p
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -21,7 +22,9 @@ import trimesh
 from torch_awft.errors import ConfigError
 from torch_awft.geometry import functions as F
 
-REF_ROOT = Path(__file__).resolve().parents[3] / "shared" / "reference"
+# ``../shared/reference`` beside the project, or $AWFT_REFERENCE_ROOT (e.g. from a worktree)
+REF_ROOT = Path(os.environ.get("AWFT_REFERENCE_ROOT")
+                or Path(__file__).resolve().parents[3] / "shared" / "reference")
 CASES = ["faust_tr_reg_090", "horse"]
 DEMO_WFT = [
     "geovec1",

@@ -108,7 +108,11 @@ def descriptor_code_hash() -> str:
                 "torch_awft.nn.transform", "torch_awft.nn.layer", "torch_awft.geometry.curvature",
                 "torch_awft.geometry.precompute", "torch_awft.geometry.eigen",
                 "torch_awft.geometry.laplacian", "torch_awft.geometry.frames"):
-        h.update(Path(importlib.import_module(mod).__file__).read_bytes())
+        path = Path(importlib.import_module(mod).__file__)
+        # a sub-package (geometry/functions/) counts with every module in it
+        files = sorted(path.parent.glob("*.py")) if path.name == "__init__.py" else [path]
+        for file in files:
+            h.update(file.read_bytes())
     return h.hexdigest()[:16]
 
 
