@@ -52,6 +52,21 @@ def _modules(layer: str):
             yield importlib.import_module(info.name)
 
 
+def _defined_in(mod, name: str) -> bool:
+    """Whether ``mod.name`` is defined in ``mod``, not re-exported from elsewhere.  A constant
+    has no ``__module__``: in a package it counts as a re-export when a sub-module exports the
+    same object under the same name."""
+    obj = getattr(mod, name, None)
+    if hasattr(obj, "__module__"):
+        return obj.__module__ == mod.__name__
+    if hasattr(mod, "__path__"):
+        for sub_name, sub in list(sys.modules.items()):
+            if (sub_name.startswith(mod.__name__ + ".") and sub is not None
+                    and name in getattr(sub, "__all__", ()) and getattr(sub, name, None) is obj):
+                return False
+    return True
+
+
 def render() -> str:
     import torch_awft
 
@@ -63,8 +78,7 @@ def render() -> str:
     for layer, what in LAYERS:
         lines += [f"## `torch_awft.{layer}` — {what}", ""]
         for mod in _modules(layer):
-            names = [n for n in getattr(mod, "__all__", [])
-                     if getattr(getattr(mod, n, None), "__module__", mod.__name__) == mod.__name__]
+            names = [n for n in getattr(mod, "__all__", []) if _defined_in(mod, n)]
             if not names:
                 continue
             lines += [f"### `{mod.__name__}`", ""]

@@ -84,6 +84,9 @@ class HalfEdges:
 
 
 def half_edges(faces: NDArray[np.int64], n_vertices: int) -> HalfEdges:
+    """The :class:`HalfEdges` of ``faces (F, 3) int64`` on ``n_vertices`` vertices: half-edges,
+    undirected edges with their face counts (edge-face incidence) and the face pairs of the
+    interior edges."""
     nf = faces.shape[0]
     tail = faces.T.reshape(-1)
     head = faces[:, [1, 2, 0]].T.reshape(-1)
