@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from torch_awft.geometry.mesh import manifold_cut
-from torch_awft.geometry.mesh.topology import vertex_adjacency
+from torch_awft.geometry.mesh.topology import directed_edges, vertex_adjacency
 from torch_awft.geometry.normals import peyre_normals
 
 __all__ = ["PrincipalCurvature", "principal_curvature"]
@@ -85,10 +85,7 @@ def _edges_reference(faces: NDArray, n: int) -> tuple[NDArray, NDArray, NDArray,
 
     Returns endpoints ``i < j`` (E,) and the two face ids (E,) of each kept edge.
     """
-    f = faces.shape[0]
-    hi = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    hj = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    hs = np.tile(np.arange(f), 3)
+    hi, hj, hs = directed_edges(faces)
     # first occurrence of every directed half-edge (the code's unique(..., 'rows'))
     _, first = np.unique(hi * n + hj, return_index=True)
     hi, hj, hs = hi[first], hj[first], hs[first]
@@ -106,10 +103,7 @@ def _edges_robust(faces: NDArray, n: int) -> tuple[NDArray, NDArray, NDArray, ND
 
     Edges with a single face (boundary) are dropped: they carry no dihedral angle.
     """
-    f = faces.shape[0]
-    hi = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    hj = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    hs = np.tile(np.arange(f), 3)
+    hi, hj, hs = directed_edges(faces)
     lo, up = np.minimum(hi, hj), np.maximum(hi, hj)
     forward = hi < hj  # half-edge runs i→j
     key = lo * n + up

@@ -3,6 +3,7 @@
 Layer 2 (numpy / scipy only).
 
 * :func:`double_areas`, :func:`face_areas`: triangle areas ``(F,) float64``;
+* :func:`directed_edges`: the 3F half-edges ``(tail, head, face)``;
 * :func:`unique_edges`: the undirected edge list ``(E, 2) int64``;
 * :func:`vertex_adjacency`: the symmetric 0/1 vertex adjacency ``(N, N)`` csr;
 * :func:`n_components`: connected components of the vertex graph;
@@ -22,6 +23,7 @@ from scipy.sparse.csgraph import connected_components
 
 __all__ = [
     "HalfEdges",
+    "directed_edges",
     "double_areas",
     "face_areas",
     "half_edges",
@@ -37,7 +39,6 @@ def double_areas(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     return np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
 
 
-
 def face_areas(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     """Triangle areas ``½‖(v_b − v_a) × (v_c − v_a)‖``, ``(F,) float64``."""
     return 0.5 * double_areas(vertices, faces)
@@ -46,16 +47,33 @@ def face_areas(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
 def unique_edges(faces: NDArray) -> NDArray[np.int64]:
     """The undirected edges of the faces, ``(E, 2) int64``: sorted pairs ``i < j``, sorted
     lexicographically, each once (edges of a face that repeats a vertex are left out)."""
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    tail, head, _ = directed_edges(np.asarray(faces, dtype=np.int64))
+    e = np.stack([tail, head], axis=1)
     e = np.unique(np.sort(e, axis=1), axis=0)
     return e[e[:, 0] != e[:, 1]]
 
 
+def directed_edges(
+    faces: NDArray[np.int64],
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The 3F directed half-edges of the faces, corner-major: half-edge h = k·F + f leaves
+    corner k of face f.
+
+    Returns
+    -------
+    tail, head, face_of : (3F,) int64
+        ``tail[h] = faces[f, k]``, ``head[h] = faces[f, (k+1) % 3]``, ``face_of[h] = f``.
+    """
+    nf = faces.shape[0]
+    tail = faces.T.reshape(-1)
+    head = faces[:, [1, 2, 0]].T.reshape(-1)
+    face_of = np.tile(np.arange(nf, dtype=np.int64), 3)
+    return tail, head, face_of
+
+
 def vertex_adjacency(faces: NDArray, n_vertices: int) -> sp.csr_matrix:
     """Symmetric 0/1 vertex adjacency of all face edges, (N, N) csr (orientation irrelevant)."""
-    i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    i, j, _ = directed_edges(faces)
     adj = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices)).tocsr()
     adj = adj + adj.T
     adj.data[:] = 1.0
@@ -87,10 +105,7 @@ def half_edges(faces: NDArray[np.int64], n_vertices: int) -> HalfEdges:
     """The :class:`HalfEdges` of ``faces (F, 3) int64`` on ``n_vertices`` vertices: half-edges,
     undirected edges with their face counts (edge-face incidence) and the face pairs of the
     interior edges."""
-    nf = faces.shape[0]
-    tail = faces.T.reshape(-1)
-    head = faces[:, [1, 2, 0]].T.reshape(-1)
-    face_of = np.tile(np.arange(nf, dtype=np.int64), 3)
+    tail, head, face_of = directed_edges(faces)
     lo = np.minimum(tail, head)
     hi = np.maximum(tail, head)
     n = np.int64(n_vertices)
@@ -123,8 +138,7 @@ def half_edges(faces: NDArray[np.int64], n_vertices: int) -> HalfEdges:
 
 def n_components(faces: NDArray[np.int64], n_vertices: int) -> int:
     """Connected components of the vertex graph of the faces."""
-    i = faces.reshape(-1)
-    j = faces[:, [1, 2, 0]].reshape(-1)
+    i, j, _ = directed_edges(faces)
     adj = sp.coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n_vertices,) * 2)
     n_comp, _ = connected_components(adj.tocsr(), directed=False)
     return int(n_comp)
