@@ -107,7 +107,8 @@ def descriptor_code_hash() -> str:
     for mod in ("torch_awft.nn.descriptors", "torch_awft.geometry.functions",
                 "torch_awft.nn.transform", "torch_awft.nn.layer", "torch_awft.geometry.curvature",
                 "torch_awft.geometry.precompute", "torch_awft.geometry.eigen",
-                "torch_awft.geometry.laplacian", "torch_awft.geometry.frames"):
+                "torch_awft.geometry.laplacian", "torch_awft.geometry.frames",
+                "torch_awft.geometry.mesh"):  # mesh/topology: areas, adjacency, edges
         path = Path(importlib.import_module(mod).__file__)
         # a sub-package (geometry/functions/) counts with every module in it
         files = sorted(path.parent.glob("*.py")) if path.name == "__init__.py" else [path]
