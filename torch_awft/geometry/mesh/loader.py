@@ -65,7 +65,7 @@ def load_mesh(
         0-based vertex indices; only with a vertex array.
     repair : bool
         Remove degenerate and duplicate faces and unreferenced vertices instead of raising
-        (see the module docstring); ``vertex_map``/``face_map`` keep the original ids.
+        (see :mod:`torch_awft.geometry.mesh`); ``vertex_map``/``face_map`` keep the original ids.
     source : str, optional
         Name for messages; default the path as given, or ``"<array>"``.
     area_rtol : float
