@@ -61,7 +61,10 @@ def fingerprints(parity: bool) -> dict[str, str]:
     human = torch_awft.SyntheticHumans(n_subjects=1, n_poses=1, seed=0)[0].mesh
     hb = torch_awft.precompute(human, k=60)
     out.update(_bases_entries("synthetic.bases", hb))
-    desc, _ = torch_awft.compute_descriptor(human, "paper-awft80", bases=hb)
+    try:
+        desc, _ = torch_awft.compute_descriptor(human, "paper-awft80", bases=hb)
+    except torch_awft.errors.TorchAWFTError:  # a revision whose preset needs more than k=60
+        desc, _ = torch_awft.compute_descriptor(human, "paper-awft80")
     out["synthetic.paper-awft80"] = _digest(desc)
     if parity:
         res = subprocess.run([sys.executable, str(Path(__file__).with_name("parity_report.py"))],
