@@ -31,9 +31,10 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from torch_awft.geometry.mesh import manifold_cut
+from torch_awft.geometry.mesh.topology import directed_edges, vertex_adjacency
 from torch_awft.geometry.normals import peyre_normals
 
-__all__ = ["PrincipalCurvature", "principal_curvature", "vertex_adjacency"]
+__all__ = ["PrincipalCurvature", "principal_curvature"]
 
 CurvatureMode = Literal["reference", "robust"]
 
@@ -79,25 +80,12 @@ class PrincipalCurvature:
         return self.kmin * self.kmax
 
 
-def vertex_adjacency(faces: NDArray, n_vertices: int) -> sp.csr_matrix:
-    """Symmetric 0/1 vertex adjacency of all face edges, (N, N) csr (orientation irrelevant)."""
-    i = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    j = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    adj = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n_vertices, n_vertices)).tocsr()
-    adj = adj + adj.T
-    adj.data[:] = 1.0
-    return adj
-
-
 def _edges_reference(faces: NDArray, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Positional edge/face pairing of spec §4 steps 1–3.
 
     Returns endpoints ``i < j`` (E,) and the two face ids (E,) of each kept edge.
     """
-    f = faces.shape[0]
-    hi = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    hj = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    hs = np.tile(np.arange(f), 3)
+    hi, hj, hs = directed_edges(faces)
     # first occurrence of every directed half-edge (the code's unique(..., 'rows'))
     _, first = np.unique(hi * n + hj, return_index=True)
     hi, hj, hs = hi[first], hj[first], hs[first]
@@ -115,10 +103,7 @@ def _edges_robust(faces: NDArray, n: int) -> tuple[NDArray, NDArray, NDArray, ND
 
     Edges with a single face (boundary) are dropped: they carry no dihedral angle.
     """
-    f = faces.shape[0]
-    hi = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    hj = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    hs = np.tile(np.arange(f), 3)
+    hi, hj, hs = directed_edges(faces)
     lo, up = np.minimum(hi, hj), np.maximum(hi, hj)
     forward = hi < hj  # half-edge runs i→j
     key = lo * n + up

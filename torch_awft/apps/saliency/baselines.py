@@ -21,7 +21,6 @@ from torch_awft.apps.saliency._options import (
     Reading,
 )
 from torch_awft.apps.saliency.maxima import (
-    _edges,
     normalize_map,
     window_local_maxima,
     window_spectrum,
@@ -36,6 +35,7 @@ from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.mesh import load_mesh
+from torch_awft.geometry.mesh.topology import unique_edges as _edges
 
 __all__ = ["classical_saliency", "detect_baseline", "mesh_saliency_lee"]
 

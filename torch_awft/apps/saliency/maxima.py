@@ -26,13 +26,6 @@ log = logging.getLogger(__name__)
 _CHUNK_ELEMENTS = 2**22  # elements of the largest (rows × N) window block (32 MB in float64)
 
 
-def _edges(faces: NDArray) -> NDArray[np.int64]:
-    f = np.asarray(faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    return e[e[:, 0] != e[:, 1]]
-
-
 def window_spectrum(evals: ArrayLike, area: float, tau: float | ArrayLike) -> NDArray[np.float64]:
     """``ĝ_k = exp(−τ S |λ_k − λ_1|)``: ``(K,)`` for a scalar τ, ``(K, T)`` for T values."""
     lam = np.asarray(evals, dtype=np.float64)

@@ -29,7 +29,6 @@ from torch_awft.apps.saliency._options import (
 )
 from torch_awft.apps.saliency.maps import MapSpec, map_specs, saliency_maps
 from torch_awft.apps.saliency.maxima import (
-    _edges,
     non_maximum_suppression,
     normalize_map,
     window_local_maxima,
@@ -38,6 +37,7 @@ from torch_awft.apps.saliency.maxima import (
 from torch_awft.eval.saliency import MeshGeodesics
 from torch_awft.geometry.bases import SpectralBases
 from torch_awft.geometry.mesh import Mesh, load_mesh
+from torch_awft.geometry.mesh.topology import unique_edges as _edges
 
 __all__ = ["SaliencyPipeline", "SaliencyResult", "detect_salient_points", "final_detection"]
 
