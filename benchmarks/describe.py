@@ -37,7 +37,8 @@ def one_run(path: Path, out: Path) -> dict[str, float]:
     from torch_awft.descriptors import PRESETS, _functions, preset_config, preset_layer
     from torch_awft.eigen import eigenpairs, eigenpairs_many
     from torch_awft.laplacian import lumped_mass
-    from torch_awft.mesh import _read_trimesh_file, load_mesh
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.geometry.mesh.readers import _read_trimesh_file
     from torch_awft.precompute import assemble_bases, operator_configs, stiffness_matrices
 
     p = PRESETS["paper-awft"]

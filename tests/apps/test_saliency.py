@@ -223,7 +223,7 @@ def _brute_support(v, phi, gh, lo):
 
 def test_window_maxima_match_brute_force(star):
     mesh, bases, _, _ = star
-    from torch_awft.apps.saliency.maxima import _edges
+    from torch_awft.geometry.mesh.topology import unique_edges as _edges
 
     edges = _edges(mesh.faces)
     rng = np.random.default_rng(0)
