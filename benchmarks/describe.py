@@ -31,15 +31,15 @@ FAUST_PLY = DATA / "MPI-FAUST" / "training" / "registrations" / "tr_reg_090.ply"
 def one_run(path: Path, out: Path) -> dict[str, float]:
     import numpy as np
     import torch
-
-    from torch_awft._atomic import atomic_write
     from torch_awft.curvature import principal_curvature
     from torch_awft.descriptors import PRESETS, _functions, preset_config, preset_layer
     from torch_awft.eigen import eigenpairs, eigenpairs_many
     from torch_awft.laplacian import lumped_mass
+    from torch_awft.precompute import assemble_bases, operator_configs, stiffness_matrices
+
+    from torch_awft._atomic import atomic_write
     from torch_awft.geometry.mesh import load_mesh
     from torch_awft.geometry.mesh.readers import _read_trimesh_file
-    from torch_awft.precompute import assemble_bases, operator_configs, stiffness_matrices
 
     p = PRESETS["paper-awft"]
     cfg = preset_config(p, "aligned")
