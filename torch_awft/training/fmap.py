@@ -665,9 +665,13 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
                            seconds=seconds, config=cfg)
 
 
-def export_model(checkpoint: str | os.PathLike, dest: str | os.PathLike) -> Path:
+def export_model(checkpoint: str | os.PathLike, dest: str | os.PathLike, *,
+                 commands: Sequence[str] = ()) -> Path:
     """Write the shipped form of a training checkpoint: float32 weights, model and training
     config, code hash, the producing command, best validation record; no optimiser state.
+
+    ``commands`` lists the commands that produced it when there were several (a run and its
+    resumptions); the checkpoint itself records the last one.
 
     Raises
     ------
@@ -683,6 +687,8 @@ def export_model(checkpoint: str | os.PathLike, dest: str | os.PathLike) -> Path
     keep["model_state"] = {k: (v.float() if v.is_floating_point() else v).contiguous()
                            for k, v in src["model_state"].items()}
     keep["metrics"] = [{k: v for k, v in m.items() if k != "val"} for m in src["metrics"]]
+    if commands:
+        keep["commands"] = list(commands)
     dest = Path(dest)
     atomic_torch(dest, keep)
     return dest
@@ -713,6 +719,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--stop-after", type=int, metavar="N", help="stop after epoch N")
     p.add_argument("--export", metavar="CKPT", help="write the shipped form of CKPT to --to")
     p.add_argument("--to", metavar="PATH", help="destination of --export")
+    p.add_argument("--command", action="append", metavar="CMD",
+                   help="--export: a command that produced the checkpoint (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
     return p
@@ -730,7 +738,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
             if not args.to:
                 print("error: --export needs --to PATH", file=sys.stderr)
                 return 2
-            print(export_model(args.export, args.to))
+            print(export_model(args.export, args.to, commands=args.command or ()))
             return 0
         if args.config is None and not (args.resume and args.out):
             print("error: --config is required (or --resume with --out)", file=sys.stderr)
