@@ -138,11 +138,23 @@ def humans(tmp_path_factory):
     return desc, pairs, samples
 
 
-def test_describe_jobs_give_the_serial_descriptors(humans, tmp_path):
+@pytest.fixture
+def one_thread(one_torch_thread):
+    """One BLAS and one torch thread here, as in the worker processes: the same arithmetic,
+    so that "the same arrays" can be checked bit for bit on a machine with several cores."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        yield
+
+
+def test_describe_jobs_give_the_serial_descriptors(humans, tmp_path, one_thread):
     from torch_awft.apps.correspondence import describe_samples
 
-    desc, _, samples = humans
-    par = describe_samples(samples, ["awft", "hks"], cache=tmp_path, progress=False, jobs=2)
+    _, _, samples = humans
+    desc = describe_samples(samples, ["awft", "hks"], cache=tmp_path / "serial", progress=False)
+    par = describe_samples(samples, ["awft", "hks"], cache=tmp_path / "jobs", progress=False,
+                           jobs=2)
     for m in ("awft", "hks"):
         assert par[m].keys() == desc[m].keys()
         for k in desc[m]:
@@ -162,7 +174,7 @@ def test_report_same_as_float64_path(humans, tmp_path, monkeypatch):
     assert 0 < s["cmc@1"] <= 1 and 0.5 < s["roc_auc"] <= 1 and s["mean_error"] > 0
 
 
-def test_jobs_give_the_serial_records(humans):
+def test_jobs_give_the_serial_records(humans, one_thread):
     desc, pairs, _ = humans
     serial = evaluate_methods(desc, pairs, progress=False)
     par = evaluate_methods(desc, pairs, progress=False, jobs=2)
