@@ -400,9 +400,13 @@ def _isotropic_bases(sample: Any, frames: str, cache: Any):
 
 
 def _load_fmap_model(path: str):
+    from torch_awft.errors import TorchAWFTError
     from torch_awft.nn.fmap_net import load_fmap_checkpoint
 
-    return load_fmap_checkpoint(path)  # a one-line TorchAWFTError for a bad file or name
+    try:
+        return load_fmap_checkpoint(path)
+    except TorchAWFTError as exc:  # one line naming the pipeline and the file
+        raise ConfigError(f"learned-fmap: {exc}") from None
 
 
 def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, cache=None,
