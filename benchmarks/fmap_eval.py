@@ -39,8 +39,11 @@ def run(args: argparse.Namespace) -> None:
     out = Path(args.out)
     rows, secs = [], {}
     m = args.zoomout_subset
-    zoom_pairs = [p for p in pairs if (p[0] + p[1]) % m == 0] if m else pairs
-    for tag, sub, z in (("plain", pairs, ""), ("zoomout", zoom_pairs, "+zoomout")):
+    keep = (lambda p: (p[0] + p[1]) % m != 0) if args.complement else \
+        (lambda p: (p[0] + p[1]) % m == 0)
+    zoom_pairs = [p for p in pairs if keep(p)] if m else pairs
+    jobs = [("plain", pairs, ""), ("zoomout", zoom_pairs, "+zoomout")]
+    for tag, sub, z in jobs[1:] if args.zoomout_only else jobs:
         if not sub:
             continue
         pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt]
@@ -108,6 +111,9 @@ def main() -> None:
     r.add_argument("--zoomout-subset", type=int, default=0, metavar="M",
                    help="ZoomOut rows only on the pairs (i, j) with (i + j) %% M == 0 "
                         "(i, j: dataset indices; 0 = all pairs)")
+    r.add_argument("--complement", action="store_true",
+                   help="ZoomOut on the pairs --zoomout-subset leaves out instead")
+    r.add_argument("--zoomout-only", action="store_true", help="skip the rows without ZoomOut")
     r.add_argument("--out", required=True)
     r.add_argument("-q", "--quiet", action="store_true")
     s = sub.add_parser("summarize")
