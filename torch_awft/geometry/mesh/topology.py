@@ -6,6 +6,8 @@ Layer 2 (numpy / scipy only).
 * :func:`directed_edges`: the 3F half-edges ``(tail, head, face)``;
 * :func:`unique_edges`: the undirected edge list ``(E, 2) int64``;
 * :func:`vertex_adjacency`: the symmetric 0/1 vertex adjacency ``(N, N)`` csr;
+* :func:`edge_lengths`, :func:`edge_length_graph`: edge lengths ``(E,)`` and the symmetric
+  length-weighted edge graph ``(N, N)`` csr that the geodesic solvers search;
 * :func:`n_components`: connected components of the vertex graph;
 * :func:`half_edges` → :class:`HalfEdges`: half-edges, their undirected edges, the edge-face
   incidence (faces per edge) and the face pairs of interior edges, as validation, the manifold
@@ -25,6 +27,8 @@ __all__ = [
     "HalfEdges",
     "directed_edges",
     "double_areas",
+    "edge_length_graph",
+    "edge_lengths",
     "face_areas",
     "half_edges",
     "n_components",
@@ -143,3 +147,34 @@ def n_components(faces: NDArray[np.int64], n_vertices: int) -> int:
     n_comp, _ = connected_components(adj.tocsr(), directed=False)
     return int(n_comp)
 
+
+
+# --------------------------------------------------------------------------------------------
+# Edge lengths and the weighted edge graph (the geodesic solvers' graph; added for the
+# geodesics unification, issue #13)
+# --------------------------------------------------------------------------------------------
+
+
+def edge_lengths(vertices: NDArray, edges: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Euclidean lengths ``‖v_i − v_j‖`` of the edges ``(E, 2) int64``, ``(E,) float64``."""
+    return np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+
+
+def edge_length_graph(vertices: NDArray, faces: NDArray) -> sp.csr_matrix:
+    """The symmetric edge graph of the faces weighted by edge length, ``(N, N)`` csr float64.
+
+    ``G[i, j] = G[j, i] = ‖v_i − v_j‖`` for every edge of :func:`unique_edges`; a zero-length
+    edge is stored as 1e-300, not 0, because sparse arithmetic (``G + G.T``,
+    ``eliminate_zeros``) drops stored zeros and the edge would vanish from the graph.
+    """
+    e = unique_edges(faces)
+    w = np.maximum(edge_lengths(vertices, e), 1e-300)
+    n = len(vertices)
+    g = sp.coo_matrix(
+        (
+            np.concatenate([w, w]),
+            (np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]])),
+        ),
+        shape=(n, n),
+    )
+    return g.tocsr()
