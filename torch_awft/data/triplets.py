@@ -10,6 +10,7 @@ Geodesics
 
 * a callable ``f(sources (S,) int64) -> (S, N_y)`` distances (numpy or torch),
 * a precomputed ``(N_y, N_y)`` distance matrix (numpy or torch),
+* a :class:`~torch_awft.eval.geodesics.GeodesicSolver` (asked with a search ``limit``),
 * ``None``: :class:`EdgeGeodesics` of Y, shortest paths along mesh edges (Dijkstra with
   Euclidean edge lengths, :func:`scipy.sparse.csgraph.dijkstra`), stopped at the radius
   (``limit``), so only the small balls around the positives are explored.  Edge paths
@@ -26,14 +27,12 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 import torch
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse.csgraph import dijkstra
 
 from torch_awft.data.base import ShapeDataset, ShapePair, make_pair
+from torch_awft.eval.geodesics import GeodesicSolver
 from torch_awft.geometry.mesh import Mesh
-from torch_awft.geometry.mesh.topology import unique_edges
 
 __all__ = [
     "EdgeGeodesics",
@@ -74,8 +73,10 @@ def as_generator(generator: GeneratorLike) -> torch.Generator:
     return g
 
 
-class EdgeGeodesics:
-    """Approximate geodesic distances: Dijkstra on the edge graph of a mesh.
+class EdgeGeodesics(GeodesicSolver):
+    """Approximate geodesic distances: Dijkstra on the edge graph of a mesh, the
+    :class:`~torch_awft.eval.geodesics.GeodesicSolver` with ``method="dijkstra"``, float64
+    rows computed per query (``keep_rows=False``).
 
     Parameters
     ----------
@@ -83,7 +84,7 @@ class EdgeGeodesics:
     faces : (F, 3) int, only with a vertex array
 
     Calling the object, ``geo(sources, limit=inf)``, returns the ``(S, N) float64`` distances
-    from each source (``inf`` beyond ``limit``).
+    from each source (``inf`` beyond ``limit``), as :meth:`distances` does.
     """
 
     def __init__(self, mesh: Mesh | ArrayLike, faces: ArrayLike | None = None) -> None:
@@ -92,26 +93,11 @@ class EdgeGeodesics:
         else:
             if faces is None:
                 raise TypeError("EdgeGeodesics: faces are required with a vertex array")
-            v = np.asarray(mesh, dtype=np.float64)
-            f = np.asarray(faces, dtype=np.int64)
-        n = v.shape[0]
-        e = unique_edges(f)
-        w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-        self.n_vertices = n
-        self.graph = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+            v, f = mesh, faces
+        super().__init__(v, f, "dijkstra", dtype=np.float64, keep_rows=False)
 
     def __call__(self, sources: ArrayLike, limit: float = np.inf) -> NDArray[np.float64]:
         return self.distances(sources, limit)
-
-    def distances(self, sources: ArrayLike, limit: float = np.inf) -> NDArray[np.float64]:
-        """``(S, N) float64`` edge-path distances from ``sources (S,)``; ``inf`` past ``limit``."""
-        src = np.atleast_1d(np.asarray(sources, dtype=np.int64))
-        d = dijkstra(self.graph, directed=False, indices=src, limit=float(limit))
-        return np.atleast_2d(d)
-
-    def within(self, sources: ArrayLike, radius: float) -> NDArray[np.bool_]:
-        """``(S, N) bool``: vertices at distance ≤ ``radius`` from each source."""
-        return self.distances(sources, radius) <= radius
 
 
 def _ball_mask(
@@ -121,7 +107,7 @@ def _ball_mask(
     out = np.zeros((sources.size, n), dtype=bool)
     for lo in range(0, sources.size, chunk):
         s = sources[lo : lo + chunk]
-        if isinstance(geodesics, EdgeGeodesics):
+        if isinstance(geodesics, GeodesicSolver):
             d = geodesics.distances(s, limit=radius)
         elif callable(geodesics):
             d = geodesics(s)
