@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from torch_awft.geometry.mesh.topology import double_areas
 from torch_awft.geometry.normals import face_normals
 
 __all__ = ["gradient_operator", "tangent_frames", "vertex_normals"]
@@ -36,7 +37,7 @@ def vertex_normals(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     """
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
-    fn = face_normals(v, f) * _double_areas(v, f)[:, None]
+    fn = face_normals(v, f) * double_areas(v, f)[:, None]
     vn = np.zeros_like(v)
     for corner in range(3):  # three scatters, not a loop over faces
         np.add.at(vn, f[:, corner], fn)
@@ -45,11 +46,6 @@ def vertex_normals(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     vn[bad] = (0.0, 0.0, 1.0)
     norm[bad] = 1.0
     return vn / norm[:, None]
-
-
-def _double_areas(v: NDArray, f: NDArray) -> NDArray[np.float64]:
-    e = v[f]
-    return np.linalg.norm(np.cross(e[:, 1] - e[:, 0], e[:, 2] - e[:, 0]), axis=1)
 
 
 def tangent_frames(normals: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
