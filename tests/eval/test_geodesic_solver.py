@@ -1,8 +1,8 @@
 """The one geodesic solver serves the matching evaluation, the saliency scores and triplets.
 
-:class:`~torch_awft.eval.saliency.MeshGeodesics` and :class:`~torch_awft.data.triplets.EdgeGeodesics`
-are :class:`~torch_awft.eval.geodesics.GeodesicSolver` with their uses' defaults: these tests
-check that each use reads the same distances from it.
+``MeshGeodesics`` (torch_awft.eval.saliency) and ``EdgeGeodesics`` (torch_awft.data.triplets)
+are ``GeodesicSolver`` (torch_awft.eval.geodesics) with their uses' defaults: these tests check
+that each use reads the same distances from it.
 """
 
 from __future__ import annotations
