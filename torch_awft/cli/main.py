@@ -112,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_match_arguments(p)
     p.set_defaults(func=cmd_match)
 
-    p = sub.add_parser("train", help="train a descriptor head (see torch-awft train --help)",
+    p = sub.add_parser("train", help="train a descriptor head, or a deep functional-map "
+                                     "network with an fmap config (torch-awft train --help)",
                        add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER,
                    help="the trainer's options (torch-awft train --help)")
