@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -199,9 +200,15 @@ def _quiet_dask(level: int) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["train"]:  # hand every option to the trainer untouched
+    n_global = 0  # -q / -v before the subcommand
+    while n_global < len(argv) and re.fullmatch(r"-v+|--verbose|-q|--quiet", argv[n_global]):
+        n_global += 1
+    if argv[n_global:n_global + 1] == ["train"]:  # hand every option to the trainer untouched
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-        return _run_training(argv[1:])
+        rest = argv[n_global + 1:]
+        if {"-q", "--quiet"} & set(argv[:n_global]) and not {"-q", "--quiet"} & set(rest):
+            rest.append("--quiet")  # `torch-awft -q train ...`: the trainer's own --quiet
+        return _run_training(rest)
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the subcommand's usage, not the top level's

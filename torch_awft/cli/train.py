@@ -11,6 +11,7 @@ and ``torch-awft train --config train_fmap_synthetic`` both work, in a checkout 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,8 @@ def _run_training(argv: list[str], prog: str = "torch-awft train") -> int:
     argv = list(argv)
     if argv[:1] == ["--"]:  # `torch-awft train -- --config ...` passes the separator along
         argv = argv[1:]
+    if not sys.stderr.isatty() and "--no-progress" not in argv:
+        argv.append("--no-progress")  # bars only on a terminal, as every other command
     if trainer_for(argv) == "fmap":
         from torch_awft.training.fmap import main as train_main
     else:
@@ -89,7 +92,4 @@ def _run_training(argv: list[str], prog: str = "torch-awft train") -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    rest = list(args.rest)
-    if getattr(args, "quiet", False) and not {"-q", "--quiet"} & set(rest):
-        rest.append("--quiet")  # `torch-awft -q train ...`: the trainer's own --quiet
-    return _run_training(rest)
+    return _run_training(args.rest)
