@@ -204,10 +204,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     while n_global < len(argv) and re.fullmatch(r"-v+|--verbose|-q|--quiet", argv[n_global]):
         n_global += 1
     if argv[n_global:n_global + 1] == ["train"]:  # hand every option to the trainer untouched
-        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
         rest = argv[n_global + 1:]
-        if {"-q", "--quiet"} & set(argv[:n_global]) and not {"-q", "--quiet"} & set(rest):
+        quiet = bool({"-q", "--quiet"} & set(argv[:n_global] + rest))
+        if quiet and not {"-q", "--quiet"} & set(rest):
             rest.append("--quiet")  # `torch-awft -q train ...`: the trainer's own --quiet
+        # the trainers keep their loggers at INFO for OUT/train.log, so quiet is a handler level
+        console = logging.StreamHandler(sys.stderr)
+        console.setLevel(logging.WARNING if quiet else logging.INFO)
+        logging.basicConfig(level=logging.INFO, format="%(message)s", handlers=[console])
         return _run_training(rest)
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
