@@ -21,7 +21,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     # instead of a fresh copy inside OUT
     cache = str(resolve_cache(args.cache))
     methods = ["hks", "wks", "gps", "wft", "bmm", "awft"]
-    quiet = ["--no-progress"] if args.quiet else []
+    quiet = ["--no-progress", "--quiet"] if args.quiet else []
     if args.data_root:
         from torch_awft.data import FaustRegistrations
 

@@ -218,7 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:  # the subcommand's usage, not the top level's
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    console = logging.StreamHandler(sys.stderr)
+    if args.quiet:  # also for loggers set to INFO on purpose (the trainer's, for train.log)
+        console.setLevel(logging.WARNING)
+    logging.basicConfig(level=level, format="%(message)s", handlers=[console])
     if args.verbose < 2:  # Dask's cluster chatter (worker start/stop) only with -vv
         _quiet_dask(max(level, logging.WARNING))
     try:
