@@ -39,7 +39,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         pairs = [(i, j) for i in held for j in held if i != j]
         extra = []
     n_vertices = 6890 if args.data_root else 2402
-    n_shapes = len(ds) + (0 if args.data_root else 12)  # + the training shapes
+    # FAUST: + the 80 training registrations; synthetic: the training shapes (subjects 0-2 of
+    # the same generator) are among ds, cached once
+    n_shapes = len(ds) + (80 if args.data_root else 0)
     cache_mb = n_shapes * 9 * n_vertices * 200 * 4 / 1e6  # 9 operators x K=200, float32
     print(f"[demo] writes ~{cache_mb:.0f} MB of bases to {cache} (skipped where cached; "
           f"--cache DIR puts them elsewhere) and ~{50 if not args.data_root else 400} MB of "
