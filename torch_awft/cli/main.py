@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
 
@@ -112,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_match_arguments(p)
     p.set_defaults(func=cmd_match)
 
-    p = sub.add_parser("train", help="train a descriptor head (see torch-awft train --help)",
+    p = sub.add_parser("train", help="train a descriptor head, or a deep functional-map "
+                                     "network with an fmap config (torch-awft train --help)",
                        add_help=False)
     p.add_argument("rest", nargs=argparse.REMAINDER,
                    help="the trainer's options (torch-awft train --help)")
@@ -198,15 +200,28 @@ def _quiet_dask(level: int) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["train"]:  # hand every option to the trainer untouched
-        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-        return _run_training(argv[1:])
+    n_global = 0  # -q / -v before the subcommand
+    while n_global < len(argv) and re.fullmatch(r"-v+|--verbose|-q|--quiet", argv[n_global]):
+        n_global += 1
+    if argv[n_global:n_global + 1] == ["train"]:  # hand every option to the trainer untouched
+        rest = argv[n_global + 1:]
+        quiet = bool({"-q", "--quiet"} & set(argv[:n_global] + rest))
+        if quiet and not {"-q", "--quiet"} & set(rest):
+            rest.append("--quiet")  # `torch-awft -q train ...`: the trainer's own --quiet
+        # the trainers keep their loggers at INFO for OUT/train.log, so quiet is a handler level
+        console = logging.StreamHandler(sys.stderr)
+        console.setLevel(logging.WARNING if quiet else logging.INFO)
+        logging.basicConfig(level=logging.INFO, format="%(message)s", handlers=[console])
+        return _run_training(rest)
     parser = build_parser()
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the subcommand's usage, not the top level's
         parser.subcommands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(message)s", stream=sys.stderr)
+    console = logging.StreamHandler(sys.stderr)
+    if args.quiet:  # also for loggers set to INFO on purpose (the trainer's, for train.log)
+        console.setLevel(logging.WARNING)
+    logging.basicConfig(level=level, format="%(message)s", handlers=[console])
     if args.verbose < 2:  # Dask's cluster chatter (worker start/stop) only with -vv
         _quiet_dask(max(level, logging.WARNING))
     try:
