@@ -38,18 +38,32 @@ float32 (ĝ ≈ 1e-100) nor functions of tiny or huge scale lose the float32 res
 
 Channel order of :func:`total_weighted_power` (and of :func:`channel_labels`) is
 τ → operator → function (→ frequency k for coefficient outputs), the authors' order (spec §11).
+
+The window and its derived quantities (:func:`heat_window`, :func:`rbf_log_modulation`,
+:func:`translated_windows`, :func:`vertex_scales`, :func:`twp_weights`) live in
+:mod:`torch_awft.nn.windows` and the vertex-chunked evaluation in :mod:`torch_awft.nn._chunks`;
+this module is the one import path of all the transform's public names.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from torch_awft._validation import Boolean, Interval, register, validate
+from torch_awft.nn._chunks import _chunk_plan, _coefficient_blocks
+from torch_awft.nn.windows import (
+    _safe_sqrt,
+    heat_window,
+    rbf_log_modulation,
+    translated_windows,
+    twp_weights,
+    vertex_scales,
+)
 
 __all__ = [
     "DEFAULT_CHUNK_ELEMENTS",
@@ -77,66 +91,6 @@ TRANSFORM_CONSTRAINTS = {
     "max_chunk_elements": [Interval(int, 1, None)],
     "checkpoint": [Boolean()],
 }
-
-
-# ---------------------------------------------------------------------------------------------
-# Small helpers
-# ---------------------------------------------------------------------------------------------
-
-
-def _safe_sqrt(x: Tensor) -> tuple[Tensor, Tensor]:
-    """``(sqrt(x) where x > 0 else 1, x > 0)`` with finite gradients at x = 0."""
-    pos = x > 0
-    return torch.sqrt(torch.where(pos, x, torch.ones_like(x))), pos
-
-
-def _flush_subnormal(x: Tensor, dtype: torch.dtype) -> Tensor:
-    """Cast to ``dtype`` with values below its smallest normal number set to 0.
-
-    The window rows hold ĝ_k Φ_jk / c_j, which reach 1e-50 and below for large τ·S·λ_k; in
-    float32 these become subnormal numbers, which are harmless for the result but make the
-    matmul several times slower on x86 CPUs.
-    """
-    tiny = torch.finfo(dtype).tiny
-    return torch.where(x.abs() < tiny, torch.zeros_like(x), x).to(dtype)
-
-
-def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
-    return int(max(1, min(n, max_elements // max(1, per_vertex))))
-
-
-#: Fewest vertices per chunk before the batch is split instead: a chunk matmul with fewer
-#: rows than this runs far below the machine's matmul peak (B=8 with 26-row chunks ran at 25%
-#: of peak against 53% for one shape with 209-row chunks).
-MIN_CHUNK_ROWS = 192
-
-
-def _chunk_plan(
-    b: int, n: int, per_vertex: int, max_elements: int, chunk_size: int | None
-) -> tuple[int, int]:
-    """``(shapes per group, vertices per chunk)`` keeping a temporary under ``max_elements``.
-
-    ``per_vertex`` counts the temporary's elements per vertex of one shape. The batch is
-    split into groups only when the whole batch would force chunks below
-    :data:`MIN_CHUNK_ROWS`; an explicit ``chunk_size`` keeps the whole batch together.
-    """
-    if chunk_size is not None:
-        return b, int(chunk_size)
-    rows = _default_chunk(n, b * per_vertex, max_elements)
-    if rows >= min(n, MIN_CHUNK_ROWS) or b == 1:
-        return b, rows
-    group = max(1, max_elements // max(1, per_vertex * min(n, MIN_CHUNK_ROWS)))
-    return group, _default_chunk(n, group * per_vertex, max_elements)
-
-
-def _valid_lengths(mask: Tensor | None, b: int, n: int) -> list[int]:
-    """Per shape, one past its last valid vertex (padding sits at the end of a collated batch,
-    so the chunks past it are all zero and are not computed)."""
-    if mask is None:
-        return [n] * b
-    has = mask.any(dim=1)
-    last = n - torch.flip(mask, dims=[1]).to(torch.int8).argmax(dim=1)
-    return torch.where(has, last, torch.zeros_like(last)).tolist()
 
 
 def _check_shapes(evecs: Tensor, evals: Tensor, mass: Tensor, f: Tensor | None) -> None:
@@ -188,96 +142,9 @@ def _area64(mass: Tensor, area: Tensor | None) -> Tensor:
     return torch.as_tensor(area, device=mass.device).to(torch.float64)
 
 
-# ---------------------------------------------------------------------------------------------
-# Window
-# ---------------------------------------------------------------------------------------------
-
-
-def heat_window(
-    evals: Tensor,
-    area: Tensor,
-    taus: Tensor,
-    freq0: int = 0,
-    log_modulation: Tensor | None = None,
-) -> Tensor:
-    """Spectral window ĝ of spec §10 step 1 / §11, in float64.
-
-    Parameters
-    ----------
-    evals : Tensor of shape (B, O, K)
-        Eigenvalues λ of each operator (the window uses the operator's own eigenvalues).
-    area : Tensor of shape (B,)
-        Total area S (τ^abs = τ·S, all operators share the mass matrix).
-    taus : Tensor of shape (T,)
-        Relative window scales τ.
-    freq0 : int
-        0-based index of the centre frequency λ_{f0} (the authors' ``freqs0 = 1`` is 0 here).
-    log_modulation : Tensor broadcastable to (B, O, T, K), optional
-        Added to the exponent: ĝ = exp(−τ S |λ − λ_{f0}| + log_modulation) (learnable windows).
-
-    Returns
-    -------
-    Tensor of shape (B, O, T, K), float64
-        ``exp(-taus[t] * area[b] * |evals[b, o, :] - evals[b, o, freq0]|)``.
-    """
-    lam = evals.to(torch.float64)
-    k = lam.shape[-1]
-    if not -k <= freq0 < k:
-        raise ValueError(f"freq0={freq0} out of range for K={k} eigenpairs")
-    dlam = (lam - lam[..., freq0 : freq0 + 1]).abs()  # (B, O, K)
-    tau_abs = taus.to(torch.float64)[None, :] * area.to(torch.float64)[:, None]  # (B, T)
-    expo = -tau_abs[:, None, :, None] * dlam[:, :, None, :]  # (B, O, T, K)
-    if log_modulation is not None:
-        expo = expo + log_modulation.to(torch.float64)
-    return torch.exp(expo)
-
-
-def rbf_log_modulation(
-    evals: Tensor,
-    area: Tensor,
-    weights: Tensor,
-    freq0: int = 0,
-    width: float | None = None,
-) -> Tensor:
-    """Log-domain modulation of a learnable window: a sum of Gaussian bumps in eigenvalue.
-
-    ``log_mod[b,o,t,k] = Σ_j weights[t,j] · exp(−(x_k − μ_j)² / (2σ²))`` with the
-    Weyl-normalised eigenvalue ``x_k = S·|λ_k − λ_{f0}| / (4π K)`` (≈ k/K on any surface, so the
-    same weights mean the same thing on shapes of any size), centres ``μ_j = j/(J−1)`` on [0, 1]
-    and width ``σ = 1/(J−1)`` (or ``width``). ``weights = 0`` gives the plain heat window.
-
-    Parameters
-    ----------
-    evals : Tensor of shape (B, O, K)
-    area : Tensor of shape (B,)
-    weights : Tensor of shape (T, J)
-        One row of J bump weights per window scale.
-
-    Returns
-    -------
-    Tensor of shape (B, O, T, K), float64
-    """
-    lam = evals.to(torch.float64)
-    k = lam.shape[-1]
-    j = weights.shape[-1]
-    x = area.to(torch.float64)[:, None, None] * (lam - lam[..., freq0 : freq0 + 1]).abs()
-    x = x / (4.0 * math.pi * k)  # (B, O, K)
-    mu = torch.linspace(0.0, 1.0, j, dtype=torch.float64, device=lam.device)
-    sigma = width if width is not None else 1.0 / max(1, j - 1)
-    basis = torch.exp(-((x[..., None] - mu) ** 2) / (2.0 * sigma**2))  # (B, O, K, J)
-    w = weights.to(torch.float64)
-    return torch.einsum("bokj,tj->botk", basis, w)
-
-
-def twp_weights(evals: Tensor) -> Tensor:
-    """TWP weights ``w_k = λ_k² / Σ_m λ_m²`` over the given K pairs, float64, (..., K)."""
-    lam2 = evals.to(torch.float64) ** 2
-    tot = lam2.sum(-1, keepdim=True)
-    return lam2 / torch.where(tot > 0, tot, torch.ones_like(tot))
-
 
 # ---------------------------------------------------------------------------------------------
-# The two products
+# The two products and the descriptor
 # ---------------------------------------------------------------------------------------------
 
 
@@ -325,143 +192,6 @@ def modulation_matrices(
         return acc
     return acc.reshape(b, o, k, nf, k).permute(0, 1, 3, 2, 4)
 
-
-def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> Tensor:
-    """Rows of the normalised translated windows ``ρ · diag(1/c) Φ diag(ĝ)``, in float64.
-
-    Row j is the spectral representation of the window translated to vertex j, divided by its
-    A-norm ``c_j = (Σ_k ĝ_k² Φ_jk²)^{1/2}``. Rows with ``c_j = 0`` (padded vertices) are 0.
-
-    Parameters
-    ----------
-    evecs : Tensor of shape (B, O, n, K)
-    window : Tensor of shape (B, O, T, K)
-    rho : Tensor of shape (B,), optional
-        Global factor ρ = √S (omitted when None).
-
-    Returns
-    -------
-    Tensor of shape (B, O, T, n, K), float64
-    """
-    g = evecs.to(torch.float64)[:, :, None, :, :] * window.to(torch.float64)[:, :, :, None, :]
-    c, pos = _safe_sqrt((g * g).sum(-1, keepdim=True))  # (B, O, T, n, 1)
-    scale = torch.where(pos, 1.0 / c, torch.zeros_like(c))
-    if rho is not None:
-        scale = scale * rho.to(torch.float64)[:, None, None, None, None]
-    return g * scale
-
-
-def vertex_scales(evecs: Tensor, window: Tensor, rho: Tensor | None = None,
-                  window_norm: bool = True) -> Tensor:
-    """``ρ / c_j`` with ``c_j = (Σ_k ĝ_k² Φ_jk²)^{1/2}`` (0 where c_j = 0), in float64.
-
-    Parameters
-    ----------
-    evecs : Tensor of shape (B, O, n, K)
-    window : Tensor of shape (B, O, T, K)
-    rho : Tensor of shape (B,), optional
-    window_norm : divide by ``c_j`` (the authors' code, spec §10 step 3); ``False`` gives
-        the paper's Eq. (10), ``ρ`` alone (still 0 where ``c_j = 0``, i.e. padded vertices)
-
-    Returns
-    -------
-    Tensor of shape (B, O, n, T), float64
-    """
-    phi2 = evecs.to(torch.float64).square()
-    c2 = phi2 @ window.to(torch.float64).square().transpose(-1, -2)  # (B, O, n, T)
-    c, pos = _safe_sqrt(c2)
-    num = torch.ones_like(c) if rho is None else rho.to(torch.float64)[:, None, None, None]
-    if not window_norm:
-        return torch.where(pos, num.expand_as(c), torch.zeros_like(c))
-    return torch.where(pos, num / c, torch.zeros_like(c))
-
-
-def _windowed_rhs(cflat: Tensor, window: Tensor) -> tuple[Tensor, Tensor]:
-    """``diag(ĝ_t) C_f / m_{t,f}`` for all (t, f), and the block maxima ``m``.
-
-    Returns ``rhs`` of shape (B, O, K, T·F·K) in the working dtype and ``m`` of shape
-    (B, O, T, F) in float64 (detached: it is divided out here and multiplied back in float64,
-    so the value is exact and needs no gradient). The rescaling keeps the float32 products and
-    squares far from underflow whatever the scale of f (spec §14.2). Built in float64 and cast
-    with subnormals flushed (``ĝ`` reaches 1e-50 and below, and subnormal operands make float32
-    matmuls several times slower on x86 CPUs).
-    """
-    b, o, k, fk = cflat.shape
-    t = window.shape[2]
-    nf = fk // k
-    rhs = (
-        window.to(torch.float64).transpose(-1, -2)[..., None]
-        * cflat.to(torch.float64)[:, :, :, None, :]
-    )  # (B, O, K, T, F*K)
-    rhs = rhs.reshape(b, o, k, t, nf, k)
-    m = rhs.detach().abs().amax(dim=(2, 5))  # (B, O, T, F)
-    m = torch.where(m > 0, m, torch.ones_like(m))
-    rhs = rhs / m[:, :, None, :, :, None]
-    return _flush_subnormal(rhs, cflat.dtype).reshape(b, o, k, t * fk), m
-
-
-def _coefficient_blocks(
-    evecs: Tensor,
-    window: Tensor,
-    rho: Tensor,
-    cflat: Tensor,
-    fn: Callable[[Tensor, Tensor], Tensor],
-    *,
-    vertex_dim: int,
-    mask: Tensor | None,
-    chunk_size: int | None,
-    max_chunk_elements: int,
-    checkpoint: bool,
-    window_norm: bool = True,
-) -> Tensor:
-    """``fn(y, scale)`` over vertex chunks (and batch groups), concatenated.
-
-    ``y = Φ diag(ĝ) C / m`` of shape (g, O, n, T, F, K) in the working dtype (one matmul with a
-    K × T·F·K right-hand side) and ``scale = m ρ / c`` of shape (g, O, n, T, F) in float64, so
-    that the coefficients are ``S = scale[..., None] * y``. ``fn`` returns a tensor with the
-    batch on axis 0 and the vertices on ``vertex_dim``; chunks past a shape's last valid vertex
-    are zero and are filled in without being computed.
-    """
-    b, o, n, k = evecs.shape
-    t = window.shape[2]
-    nf = cflat.shape[-1] // k
-    rhs, m = _windowed_rhs(cflat, window)
-    group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size)
-    valid = _valid_lengths(mask, b, n)
-
-    def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor) -> Tensor:
-        y = (phi @ rhs).reshape(phi.shape[0], o, phi.shape[2], t, nf, k)
-        scale = vertex_scales(phi, window, rho, window_norm)[..., None] * m[:, :, None]
-        return fn(y, scale)
-
-    out = []
-    for b0 in range(0, b, group):
-        sl = slice(b0, b0 + group)
-        args = (window[sl], rho[sl], rhs[sl], m[sl])
-        end = max(valid[sl])
-        parts = []
-        for s0 in range(0, end, rows):
-            phi = evecs[sl, :, s0 : min(s0 + rows, end)]
-            if checkpoint and torch.is_grad_enabled():
-                from torch.utils.checkpoint import checkpoint as _ckpt
-
-                parts.append(_ckpt(one, phi, *args, use_reentrant=False))
-            else:
-                parts.append(one(phi, *args))
-        if end < n or not parts:
-            like = parts[0] if parts else fn(*_empty_chunk(evecs[sl], t, nf))
-            shape = list(like.shape)
-            shape[vertex_dim] = n - end
-            parts.append(like.new_zeros(shape))
-        out.append(torch.cat(parts, dim=vertex_dim) if len(parts) > 1 else parts[0])
-    return torch.cat(out) if len(out) > 1 else out[0]
-
-
-def _empty_chunk(evecs: Tensor, t: int, nf: int) -> tuple[Tensor, Tensor]:
-    """A zero-vertex ``(y, scale)`` pair, to learn the shape and dtype ``fn`` returns."""
-    g, o, _, k = evecs.shape
-    y = evecs.new_zeros(g, o, 0, t, nf, k)
-    return y, y.new_zeros(g, o, 0, t, nf, dtype=torch.float64)
 
 
 def _prepare(
