@@ -56,8 +56,8 @@ def flops(batch=1):
 
 def _variant(name, dtype, batch, backward, threads, repeats, q):
     torch.set_num_threads(threads)
+    from torch_awft.nn.batching import collate_bases
     from torch_awft.nn.descriptors import preset_layer
-    from torch_awft.nn.layer import collate_bases
 
     dt = getattr(torch, dtype)
     b = fake_bases()
@@ -127,8 +127,8 @@ def run_in_process(target, *args):
 
 def interleaved(threads: int, repeats: int, batch: int = 8) -> None:
     torch.set_num_threads(threads)
+    from torch_awft.nn.batching import collate_bases
     from torch_awft.nn.descriptors import preset_layer
-    from torch_awft.nn.layer import collate_bases
 
     b = fake_bases()
     layer = preset_layer("paper-awft").float()

@@ -31,10 +31,10 @@ _compat.install()
 
 _LAZY = {
     "AWFTLayer": "torch_awft.nn.layer",
-    "BatchedBases": "torch_awft.nn.layer",
-    "collate_bases": "torch_awft.nn.layer",
-    "collate_functions": "torch_awft.nn.layer",
-    "split_batch": "torch_awft.nn.layer",
+    "BatchedBases": "torch_awft.nn.batching",
+    "collate_bases": "torch_awft.nn.batching",
+    "collate_functions": "torch_awft.nn.batching",
+    "split_batch": "torch_awft.nn.batching",
     "from_pyg": "torch_awft.nn.pyg",
     "from_pyg_batch": "torch_awft.nn.pyg",
     "compute_descriptor": "torch_awft.nn.descriptors",

@@ -12,6 +12,7 @@ import torch
 
 from torch_awft.errors import ConfigError, MeshError
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases
+from torch_awft.nn.batching import bases_tensors
 from torch_awft.nn.layer import (
     AWFTLayer,
     BatchedBases,
@@ -253,6 +254,32 @@ def test_collate_select_truncate(bases):
     assert b32.evecs.dtype == b32.mass.dtype == torch.float32
     assert b32.evals.dtype == b32.area.dtype == torch.float64
     assert isinstance(b32, BatchedBases)
+
+
+def test_bases_tensors_is_the_one_conversion(bases):
+    """Selected operators in order, the first K pairs, dtypes as asked; a run of ascending
+    operators shares the read-only array (no copy), any other order is copied."""
+    evecs, evals, mass, area = bases_tensors(bases, [2, 0], 5, dtype=torch.float32)
+    assert evecs.shape == (2, bases.n_vertices, 5) and evecs.dtype == torch.float32
+    np.testing.assert_array_equal(evecs[0].numpy(), bases.evecs[2, :, :5].astype(np.float32))
+    np.testing.assert_array_equal(evals.numpy(), bases.evals[[2, 0], :5])
+    assert evals.dtype == area.dtype == torch.float64 and area.ndim == 0
+    assert float(area) == bases.area and mass.dtype == torch.float32
+    _, ev32, _, _ = bases_tensors(bases, None, 3, evals_dtype=torch.float32)
+    assert ev32.dtype == torch.float32 and ev32.shape == (bases.n_operators, 3)
+    ro = SpectralBases(bases.mass, bases.area, bases.configs, bases.evals,
+                       bases.evecs.astype(np.float64))
+    ro.evecs.flags.writeable = False
+    view, *_ = bases_tensors(ro, [0, 1], dtype=torch.float64)
+    assert np.shares_memory(view.numpy(), ro.evecs)
+    with pytest.raises(ValueError, match="eigenpairs"):
+        bases_tensors(bases, n_eig=bases.k + 1)
+    # the layer reads a SpectralBases through it: same descriptor as from the batch
+    f = torch.ones(bases.n_vertices, 1, dtype=torch.float64)
+    layer = AWFTLayer((0.1,), operators=[CONFIGS[1], CONFIGS[0]])
+    single = layer(f, bases)
+    batched = layer(f[None], collate_bases([bases], dtype=torch.float64))[0]
+    torch.testing.assert_close(single, batched, rtol=0, atol=0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,28 +1,31 @@
-"""The AWFT as a torch module, plus padded batching of spectral bases.
+"""The AWFT as a torch module.
 
 Layer 4 (torch). :class:`AWFTLayer` wraps the pure functions of :mod:`torch_awft.nn.transform`;
-:func:`collate_bases` stacks the :class:`~torch_awft.geometry.bases.SpectralBases` of several
-shapes into a :class:`BatchedBases` of padded tensors (padded vertices have zero mass,
-zero eigenvector rows and ``mask = False``; they contribute nothing and come out as zeros).
+it reads one shape's :class:`~torch_awft.geometry.bases.SpectralBases` or a padded
+:class:`~torch_awft.nn.batching.BatchedBases` of several (:func:`collate_bases`, defined with
+the other batching helpers in :mod:`torch_awft.nn.batching` and importable from here too).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
 from torch_awft._validation import Boolean, Interval, ListOf, Options, invalid, register, validate
-from torch_awft.geometry.bases import (
-    OperatorConfig,
-    SpectralBases,
-    canonical_config,
-    find_operator,
+from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
+from torch_awft.nn.batching import (
+    BatchedBases,
+    OperatorLike,
+    _canon,
+    _find_operators,
+    _unique,
+    bases_tensors,
+    collate_bases,
+    collate_functions,
+    split_batch,
 )
 from torch_awft.nn.transform import (
     DEFAULT_CHUNK_ELEMENTS,
@@ -36,8 +39,6 @@ from torch_awft.nn.transform import (
 )
 
 __all__ = ["AWFTLayer", "BatchedBases", "collate_bases", "collate_functions", "split_batch"]
-
-OperatorLike = OperatorConfig | tuple[float, float]
 
 _OUTPUTS = ("twp", "coeffs", "abs", "squared")
 _WINDOWS = ("heat", "rbf")
@@ -53,227 +54,6 @@ LAYER_CONSTRAINTS = {
     "learn_tau": [Boolean()],
     "n_window_params": [Interval(int, 1, None)],
 }
-
-
-def _canon(op: Any) -> OperatorConfig:
-    if isinstance(op, OperatorConfig):
-        return canonical_config(op.alpha, op.theta)
-    try:
-        alpha, theta = op
-    except (TypeError, ValueError):
-        raise invalid("AWFTLayer", "operators", "a list of OperatorConfig or (alpha, theta) "
-                      "pairs (theta in radians)", op) from None
-    return canonical_config(alpha, theta)
-
-
-def _find_operators(
-    configs: Sequence[OperatorConfig], wanted: Sequence[OperatorConfig]
-) -> list[int]:
-    return [find_operator(configs, w.alpha, w.theta) for w in wanted]
-
-
-# ---------------------------------------------------------------------------------------------
-# Batching
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class BatchedBases:
-    """Spectral bases of B shapes, padded to a common vertex count N = max N_b.
-
-    Attributes
-    ----------
-    evecs : Tensor of shape (B, O, N, K), working dtype
-        Eigenvectors; rows of padded vertices are 0.
-    evals : Tensor of shape (B, O, K), float64
-        Eigenvalues (kept in float64 for the window, spec §14.2).
-    mass : Tensor of shape (B, N), working dtype
-        Lumped mass; 0 on padded vertices.
-    area : Tensor of shape (B,), float64
-        Total area of each shape.
-    mask : Tensor of shape (B, N), bool
-        True on real vertices.
-    n_vertices : list of int, length B
-        N_b of each shape (its vertices are rows ``0 .. N_b - 1``).
-    configs : list of OperatorConfig, length O
-        The operators, the same for every shape.
-    """
-
-    evecs: Tensor
-    evals: Tensor
-    mass: Tensor
-    area: Tensor
-    mask: Tensor
-    n_vertices: list[int]
-    configs: list[OperatorConfig]
-
-    def __len__(self) -> int:
-        return int(self.evecs.shape[0])
-
-    @property
-    def k(self) -> int:
-        return int(self.evecs.shape[-1])
-
-    @property
-    def n_operators(self) -> int:
-        return int(self.evecs.shape[1])
-
-    @property
-    def device(self) -> torch.device:
-        return self.evecs.device
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.evecs.dtype
-
-    def to(self, device: Any = None, dtype: torch.dtype | None = None) -> BatchedBases:
-        """Move to ``device``; ``dtype`` applies to ``evecs`` and ``mass`` (evals, area stay
-        float64). Returns ``self`` when nothing changes."""
-        evecs = self.evecs.to(device=device, dtype=dtype)
-        if evecs is self.evecs and (device is None or self.mask.device == evecs.device):
-            return self
-        return replace(
-            self,
-            evecs=evecs,
-            mass=self.mass.to(device=device, dtype=dtype),
-            evals=self.evals.to(device=device),
-            area=self.area.to(device=device),
-            mask=self.mask.to(device=device),
-        )
-
-    def select(self, operators: Sequence[OperatorLike]) -> BatchedBases:
-        """Only the given operators, in the given order (repeats allowed)."""
-        idx = _find_operators(self.configs, [_canon(o) for o in operators])
-        it = torch.as_tensor(idx, device=self.evecs.device)
-        return replace(
-            self,
-            evecs=self.evecs.index_select(1, it),
-            evals=self.evals.index_select(1, it),
-            configs=[self.configs[i] for i in idx],
-        )
-
-    def truncate(self, k: int) -> BatchedBases:
-        """The first ``k`` eigenpairs of every operator."""
-        if k > self.k:
-            raise ValueError(f"requested {k} eigenpairs, only {self.k} available")
-        return replace(self, evecs=self.evecs[..., :k], evals=self.evals[..., :k])
-
-
-def _unique(items: Sequence[Any]) -> list[Any]:
-    """``items`` without repeats, in order of first appearance."""
-    return list(dict.fromkeys(items))
-
-
-def collate_bases(
-    bases: Sequence[SpectralBases],
-    operators: Sequence[OperatorLike] | None = None,
-    n_eig: int | None = None,
-    device: Any = None,
-    dtype: torch.dtype = torch.float32,
-    n_max: int | None = None,
-) -> BatchedBases:
-    """Stack the bases of several shapes into padded tensors.
-
-    Parameters
-    ----------
-    bases : sequence of SpectralBases, length B
-    operators : sequence of OperatorConfig or (alpha, theta), optional
-        Operators to keep, in order (default: all, and then every shape must list the same
-        operators in the same order).
-    n_eig : int, optional
-        Keep the first ``n_eig`` eigenpairs (default: all; every shape must then have the same K).
-    device, dtype :
-        Where and in which precision ``evecs``/``mass`` go (evals and area are float64).
-    n_max : int, optional
-        Pad to this many vertices (default: the largest N).
-
-    Returns
-    -------
-    BatchedBases
-    """
-    if len(bases) == 0:
-        raise ValueError("collate_bases needs at least one SpectralBases")
-    if operators is not None:
-        ops = [_canon(o) for o in operators]
-        bases = [b.select([(o.alpha, o.theta) for o in ops]) for b in bases]
-    configs = [canonical_config(c.alpha, c.theta) for c in bases[0].configs]
-    for i, b in enumerate(bases[1:], 1):
-        other = [canonical_config(c.alpha, c.theta) for c in b.configs]
-        if len(other) != len(configs) or any(
-            a.alpha != c.alpha or abs(a.theta - c.theta) > 1e-9
-            for a, c in zip(other, configs, strict=False)
-        ):
-            raise ValueError(
-                f"shape {i} has operators {b.configs}, shape 0 has {bases[0].configs}; "
-                "pass operators=... to select common ones"
-            )
-    ks = [b.k for b in bases]
-    if n_eig is None:
-        if len(set(ks)) != 1:
-            raise ValueError(f"shapes have different numbers of eigenpairs {ks}; pass n_eig")
-        n_eig = ks[0]
-    if n_eig > min(ks):
-        raise ValueError(f"n_eig={n_eig} but a shape has only {min(ks)} eigenpairs")
-    ns = [b.n_vertices for b in bases]
-    n = max(ns) if n_max is None else int(n_max)
-    if n < max(ns):
-        raise ValueError(f"n_max={n} is smaller than the largest shape ({max(ns)} vertices)")
-    bsz, o = len(bases), len(configs)
-    evecs = np.zeros((bsz, o, n, n_eig), dtype=np.float64)
-    mass = np.zeros((bsz, n), dtype=np.float64)
-    mask = np.zeros((bsz, n), dtype=bool)
-    evals = np.zeros((bsz, o, n_eig), dtype=np.float64)
-    for i, b in enumerate(bases):
-        evecs[i, :, : ns[i]] = b.evecs[:, :, :n_eig]
-        evals[i] = b.evals[:, :n_eig]
-        mass[i, : ns[i]] = b.mass
-        mask[i, : ns[i]] = True
-    area = np.array([float(b.area) for b in bases], dtype=np.float64)
-    return BatchedBases(
-        evecs=torch.as_tensor(evecs, dtype=dtype, device=device),
-        evals=torch.as_tensor(evals, dtype=torch.float64, device=device),
-        mass=torch.as_tensor(mass, dtype=dtype, device=device),
-        area=torch.as_tensor(area, dtype=torch.float64, device=device),
-        mask=torch.as_tensor(mask, device=device),
-        n_vertices=ns,
-        configs=configs,
-    )
-
-
-def _read_tensor(x: Any, **kw: Any) -> Tensor:
-    """``torch.as_tensor(x, **kw)`` for an input the library only reads: a read-only numpy
-    array (the library's meshes, bases and functions are read-only) is shared without
-    torch's "not writable" warning, since nothing writes through the tensor."""
-    if isinstance(x, np.ndarray) and not x.flags.writeable:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
-            return torch.as_tensor(x, **kw)
-    return torch.as_tensor(x, **kw)
-
-
-def collate_functions(
-    functions: Sequence[Any],
-    n_max: int | None = None,
-    device: Any = None,
-    dtype: torch.dtype | None = None,
-) -> Tensor:
-    """Stack per-shape functions ``(N_b, F)`` (arrays or tensors) into zero-padded ``(B, N, F)``."""
-    ts = [_read_tensor(x) for x in functions]
-    ts = [t[:, None] if t.ndim == 1 else t for t in ts]
-    nf = {t.shape[1] for t in ts}
-    if len(nf) != 1:
-        raise ValueError(f"functions have different numbers of columns {sorted(nf)}")
-    n = max(t.shape[0] for t in ts) if n_max is None else int(n_max)
-    dtype = dtype or (ts[0].dtype if ts[0].is_floating_point() else torch.get_default_dtype())
-    out = torch.zeros(len(ts), n, nf.pop(), dtype=dtype, device=device)
-    for i, t in enumerate(ts):
-        out[i, : t.shape[0]] = t.to(device=device, dtype=dtype)
-    return out
-
-
-def split_batch(x: Tensor, n_vertices: Sequence[int]) -> list[Tensor]:
-    """Undo the padding: ``x (B, N, C)`` → list of ``(N_b, C)`` views."""
-    return [x[i, :n] for i, n in enumerate(n_vertices)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -503,16 +283,14 @@ class AWFTLayer(nn.Module):
         appearance); :meth:`forward` copies the channels of repeated ones.
         """
         if isinstance(bases, SpectralBases):
+            idx = None
             if self.operators is not None:
-                bases = bases.select([(o.alpha, o.theta) for o in _unique(self.operators)])
-            if self.n_eig is not None:
-                bases = bases.truncate(self.n_eig)
-            evecs = _read_tensor(np.ascontiguousarray(bases.evecs), dtype=dtype, device=device)
-            evals = _read_tensor(bases.evals, dtype=torch.float64, device=device)
-            mass = _read_tensor(bases.mass, dtype=dtype, device=device)
-            area = torch.as_tensor([float(bases.area)], dtype=torch.float64, device=device)
-            configs = [canonical_config(c.alpha, c.theta) for c in bases.configs]
-            return evecs[None], evals[None], mass[None], area, None, configs, True
+                idx = _find_operators(bases.configs, _unique(self.operators))
+            evecs, evals, mass, area = bases_tensors(bases, idx, self.n_eig, dtype=dtype,
+                                                     device=device)
+            held = bases.configs if idx is None else [bases.configs[i] for i in idx]
+            configs = [canonical_config(c.alpha, c.theta) for c in held]
+            return evecs[None], evals[None], mass[None], area[None], None, configs, True
         if isinstance(bases, BatchedBases):
             if self.operators is not None:
                 bases = bases.select(_unique(self.operators))

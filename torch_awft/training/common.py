@@ -106,7 +106,7 @@ def descriptor_code_hash() -> str:
     h = hashlib.sha256()
     for mod in ("torch_awft.nn.descriptors", "torch_awft.geometry.functions",
                 "torch_awft.nn.transform", "torch_awft.nn.windows", "torch_awft.nn._chunks",
-                "torch_awft.nn.layer", "torch_awft.geometry.curvature",
+                "torch_awft.nn.layer", "torch_awft.nn.batching", "torch_awft.geometry.curvature",
                 "torch_awft.geometry.precompute", "torch_awft.geometry.eigen",
                 "torch_awft.geometry.laplacian", "torch_awft.geometry.frames",
                 "torch_awft.geometry.mesh"):  # mesh/topology: areas, adjacency, edges

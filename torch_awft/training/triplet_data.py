@@ -33,7 +33,7 @@ class ShapeData:
 
     ``desc`` (N, C) float32 is the untrained AWFT; ``geodesics`` the edge-graph Dijkstra of
     training shapes; ``functions`` (N, F) float32 and ``bases`` (a one-shape
-    :class:`~torch_awft.nn.layer.BatchedBases`) only for ``model: learned_window``.
+    :class:`~torch_awft.nn.batching.BatchedBases`) only for ``model: learned_window``.
     """
 
     name: str
@@ -129,8 +129,8 @@ def prepare_shapes(
     from tqdm import tqdm
 
     from torch_awft.data.triplets import EdgeGeodesics
+    from torch_awft.nn.batching import collate_bases
     from torch_awft.nn.descriptors import compute_descriptor, preset_functions
-    from torch_awft.nn.layer import collate_bases
 
     preset = input_preset(cfg)
     window = cfg["model"] == "learned_window"

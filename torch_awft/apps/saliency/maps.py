@@ -149,6 +149,7 @@ def saliency_maps(
     """
     import torch
 
+    from torch_awft.nn.batching import bases_tensors
     from torch_awft.nn.transform import total_weighted_power
 
     m = load_mesh(mesh)
@@ -170,13 +171,8 @@ def saliency_maps(
     ops = sorted({s.operator for s in specs})
     tau_list = sorted({s.tau for s in specs})
     dtype = torch.float64 if bases.evecs.dtype == np.float64 else torch.float32
-    if ops == list(range(ops[0], ops[-1] + 1)):  # a view, no copy of the (O, N, K) array
-        ev = bases.evecs[ops[0] : ops[-1] + 1, :, :kk]
-    else:
-        ev = bases.evecs[ops, :, :kk]
-    evecs = torch.as_tensor(np.ascontiguousarray(ev), dtype=dtype)
-    evals = torch.as_tensor(bases.evals[ops, :kk], dtype=dtype)
-    mass = torch.as_tensor(bases.mass, dtype=dtype)
+    # the eigenvalues in the working dtype too (as the maps were always computed)
+    evecs, evals, mass, _ = bases_tensors(bases, ops, kk, dtype=dtype, evals_dtype=dtype)
     phase("%s: %d saliency maps (%d operators x %d scales, K=%d)", m.source, len(specs),
           len(ops), len(tau_list), kk)
     with torch.no_grad():
