@@ -248,15 +248,16 @@ def model_code_hash() -> str:
     the gradient operators, DiffusionNet and the fmap model)."""
     h = hashlib.sha256(descriptor_code_hash().encode())
     for mod in ("torch_awft.geometry.gradients", "torch_awft.nn.diffusion_net",
-                "torch_awft.nn.fmap_net"):
+                "torch_awft.nn.fmap_inputs", "torch_awft.nn.fmap_layer",
+                "torch_awft.nn.fmap_losses", "torch_awft.nn.fmap_net"):
         h.update(Path(importlib.import_module(mod).__file__).read_bytes())
     return h.hexdigest()[:16]
 
 
 def _inputs_code_hash() -> str:
     h = hashlib.sha256(descriptor_code_hash().encode())
-    h.update(Path(importlib.import_module("torch_awft.geometry.gradients").__file__)
-             .read_bytes())
+    for mod in ("torch_awft.geometry.gradients", "torch_awft.nn.fmap_inputs"):
+        h.update(Path(importlib.import_module(mod).__file__).read_bytes())
     return h.hexdigest()[:16]
 
 
