@@ -246,14 +246,18 @@ def test_resume_gives_bit_identical_weights(cache, tmp_path):
     T.train(c, out=tmp_path / "cut", progress=False, stop_after=1)
     cut = torch.load(tmp_path / "cut" / "last.pt", weights_only=True)
     assert cut["epoch"] == 1
-    resumed = T.train(c, out=tmp_path / "cut", resume=True, progress=False)
+    # a new wall-clock budget is no new config (it is never reached here)
+    resumed = T.train(cfg(cache, **{"train.epochs": 2, "train.max_minutes": 600.0}),
+                      out=tmp_path / "cut", resume=True, progress=False)
+    assert resumed.config["train"]["max_minutes"] == 600.0
     a = full.model.state_dict()
     b = resumed.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert [r["loss"] for r in full.metrics[1:]] == [r["loss"] for r in resumed.metrics[1:]]
-    with pytest.raises(ConfigError, match="differs"):
-        T.train(cfg(cache, **{"train.epochs": 2, "train.lr": 1e-2}), out=tmp_path / "cut",
-                resume=True, progress=False)
+    for key, value in (("train.lr", 1e-2), ("model.width", 8)):
+        with pytest.raises(ConfigError, match=f"differs .*{key}"):
+            T.train(cfg(cache, **{"train.epochs": 2, key: value}), out=tmp_path / "cut",
+                    resume=True, progress=False)
 
 
 def test_unsupervised_training_lowers_its_loss(cache, tmp_path):

@@ -65,7 +65,6 @@ def _valid_lengths(mask: Tensor | None, b: int, n: int) -> list[int]:
     return torch.where(has, last, torch.zeros_like(last)).tolist()
 
 
-
 def _windowed_rhs(cflat: Tensor, window: Tensor) -> tuple[Tensor, Tensor]:
     """``diag(ĝ_t) C_f / m_{t,f}`` for all (t, f), and the block maxima ``m``.
 

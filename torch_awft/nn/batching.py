@@ -55,7 +55,6 @@ def _unique(items: Sequence[Any]) -> list[Any]:
     return list(dict.fromkeys(items))
 
 
-
 def _read_tensor(x: Any, **kw: Any) -> Tensor:
     """``torch.as_tensor(x, **kw)`` for an input the library only reads: a read-only numpy
     array (the library's meshes, bases and functions are read-only) is shared without
@@ -65,7 +64,6 @@ def _read_tensor(x: Any, **kw: Any) -> Tensor:
             warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
             return torch.as_tensor(x, **kw)
     return torch.as_tensor(x, **kw)
-
 
 
 def bases_tensors(
@@ -202,7 +200,6 @@ class BatchedBases:
         if k > self.k:
             raise ValueError(f"requested {k} eigenpairs, only {self.k} available")
         return replace(self, evecs=self.evecs[..., :k], evals=self.evals[..., :k])
-
 
 
 def collate_bases(

@@ -142,7 +142,6 @@ class FunctionalMapLayer(nn.Module):
         return f"lam={self.lam:g}, mask={self.mask!r}, gamma={self.gamma:g}"
 
 
-
 def point_map_from_fmap(c_yx: NDArray | Tensor, evecs_x: NDArray | Tensor,
                         evecs_y: NDArray | Tensor, chunk: int = 2048) -> NDArray[np.int64]:
     """Point map X → Y from a functional map Y → X by nearest neighbours.
@@ -168,7 +167,6 @@ def point_map_from_fmap(c_yx: NDArray | Tensor, evecs_x: NDArray | Tensor,
     for lo in range(0, ex.shape[0], chunk):
         out[lo : lo + chunk] = torch.cdist(ex[lo : lo + chunk], ey).argmin(dim=1)
     return out.numpy()
-
 
 
 @torch.no_grad()

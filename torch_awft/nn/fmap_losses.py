@@ -100,7 +100,6 @@ def fmap_unsupervised_loss(
     return loss, {"orth": float(o.detach()), "lap": float(lp.detach()), "bij": float(b.detach())}
 
 
-
 def coupling_loss(feat_x: Tensor, feat_y: Tensor, c_xy: Tensor, evecs_x: Tensor,
                   evecs_y: Tensor, mass_y: Tensor, *, temperature: float = 0.07,
                   rows: Tensor | None = None) -> Tensor:

@@ -142,7 +142,6 @@ def _area64(mass: Tensor, area: Tensor | None) -> Tensor:
     return torch.as_tensor(area, device=mass.device).to(torch.float64)
 
 
-
 # ---------------------------------------------------------------------------------------------
 # The two products and the descriptor
 # ---------------------------------------------------------------------------------------------
@@ -191,7 +190,6 @@ def modulation_matrices(
     if flat:
         return acc
     return acc.reshape(b, o, k, nf, k).permute(0, 1, 3, 2, 4)
-
 
 
 def _prepare(

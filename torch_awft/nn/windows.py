@@ -25,7 +25,6 @@ def _safe_sqrt(x: Tensor) -> tuple[Tensor, Tensor]:
     return torch.sqrt(torch.where(pos, x, torch.ones_like(x))), pos
 
 
-
 def heat_window(
     evals: Tensor,
     area: Tensor,
@@ -107,7 +106,6 @@ def twp_weights(evals: Tensor) -> Tensor:
     lam2 = evals.to(torch.float64) ** 2
     tot = lam2.sum(-1, keepdim=True)
     return lam2 / torch.where(tot > 0, tot, torch.ones_like(tot))
-
 
 
 def translated_windows(evecs: Tensor, window: Tensor, rho: Tensor | None = None) -> Tensor:

@@ -25,11 +25,11 @@ import numpy as np
 import torch
 
 from torch_awft.errors import ConfigError
-from torch_awft.training.common import atomic_torch, plain, semantic_diff
+from torch_awft.training.common import atomic_torch, plain, resolve_cache, semantic_diff
 
 __all__ = [
     "check_format", "load_checkpoint", "module_state", "restore_rng", "resume_config",
-    "rng_state", "write_checkpoints",
+    "rng_state", "start_or_resume", "write_checkpoints",
 ]
 
 
@@ -60,8 +60,9 @@ def resume_config(
 
     With ``config`` None (no file or mapping given) the checkpoint's config is used, with
     ``overrides`` applied (``load_config(old, overrides)``); otherwise ``cfg``.  The result
-    must equal the checkpoint's config except for the top-level keys in ``free`` and
-    ``train.epochs`` (:func:`~torch_awft.training.common.semantic_diff`).
+    must equal the checkpoint's config except for the keys in ``free`` (top-level or dotted,
+    e.g. ``"train.max_minutes"``) and ``train.epochs``
+    (:func:`~torch_awft.training.common.semantic_diff`).
 
     Raises
     ------
@@ -80,6 +81,49 @@ def resume_config(
             "a new run without --resume"
         )
     return cfg, ckpt
+
+
+def start_or_resume(
+    config: Any,
+    *,
+    out: str | os.PathLike | None,
+    resume: bool,
+    overrides: Mapping[str, Any] | None,
+    load_config: Callable[..., dict[str, Any]],
+    free: Collection[str],
+    checkpoint: str,
+    default_out: str,
+    leaves: Collection[str] = (),
+) -> tuple[dict[str, Any], Path, dict[str, Any] | None]:
+    """The resolved config of a run, its output folder and the checkpoint to resume from.
+
+    ``config`` (a YAML path, a mapping or None) is layered with ``overrides`` (and ``out``)
+    by ``load_config``; without an ``out`` the folder is ``out/<default_out>/<name or
+    dataset>``.  With ``resume`` and an existing ``OUT/<checkpoint>``, the config is checked
+    against the checkpoint's by :func:`resume_config` (``free``, ``leaves`` as there) and the
+    checkpoint is returned; otherwise the checkpoint is None.  ``out`` and ``cache`` of the
+    returned config are resolved paths (``cache`` None when off).
+
+    Raises
+    ------
+    ConfigError
+        Bad config, unreadable checkpoint, or a config that differs from the checkpoint's.
+    """
+    overrides = dict(overrides or {})
+    if out is not None:
+        overrides["out"] = str(out)
+    cfg = load_config(config, overrides)
+    if cfg["out"] is None:
+        cfg["out"] = str(Path("out") / default_out / (cfg["name"] or cfg["dataset"]))
+    out_dir = Path(cfg["out"]).expanduser()
+    ckpt = None
+    if resume and (out_dir / checkpoint).is_file():
+        cfg, ckpt = resume_config(out_dir / checkpoint, cfg, config, overrides, load_config,
+                                  free, leaves=leaves)
+    cfg["out"] = str(out_dir)
+    cache = resolve_cache(cfg["cache"])
+    cfg["cache"] = None if cache is None else str(cache)
+    return plain(cfg), out_dir, ckpt
 
 
 def module_state(module: torch.nn.Module) -> dict[str, torch.Tensor]:

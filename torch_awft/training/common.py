@@ -185,9 +185,11 @@ def write_metrics(out_dir: Path, metrics: Sequence[Mapping[str, Any]]) -> None:
 
 def semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any], free: Collection[str],
                   leaves: Collection[str] = ()) -> list[str]:
-    """Keys (dotted) whose values differ between two configs, ignoring the top-level keys in
-    ``free`` (those a resumed run may change) and ``train.epochs``; dict-valued keys in
-    ``leaves`` compare whole."""
+    """Keys (dotted) whose values differ between two configs, ignoring the keys in ``free``
+    (those a resumed run may change: top-level names such as ``"out"`` or dotted ones such as
+    ``"train.max_minutes"``) and ``train.epochs``; dict-valued keys in ``leaves`` compare
+    whole."""
+    free = {*free, "train.epochs"}
     out = []
     for key in sorted(set(new) | set(old)):
         if key in free:
@@ -195,7 +197,7 @@ def semantic_diff(new: Mapping[str, Any], old: Mapping[str, Any], free: Collecti
         a, b = new.get(key), old.get(key)
         if isinstance(a, Mapping) and isinstance(b, Mapping) and key not in leaves:
             out += [f"{key}.{k}" for k in sorted(set(a) | set(b))
-                    if (key, k) != ("train", "epochs") and plain(a.get(k)) != plain(b.get(k))]
+                    if f"{key}.{k}" not in free and plain(a.get(k)) != plain(b.get(k))]
         elif plain(a) != plain(b):
             out.append(key)
     return out

@@ -45,16 +45,17 @@ Outputs in ``OUT``: ``config.yaml``, ``metrics.jsonl`` (one record per epoch), `
 with the same weights as an uninterrupted one (same thread count).  :func:`export_model`
 writes the small shipped form (float32 weights, config, code hash, command; no optimiser).
 Evaluate checkpoints with ``torch-awft evaluate --pipeline learned-fmap:CKPT``.
+
+The configuration is :mod:`.fmap_config`, the data :mod:`.fmap_data`, the model, loss,
+validation and checkpoint state :mod:`.fmap_model`; this module holds the loop and the command
+line and is the one import path of the trainer's public names.
 """
+
 
 from __future__ import annotations
 
 import argparse
-import functools
-import hashlib
-import importlib
 import logging
-import math
 import os
 import sys
 import time
@@ -67,379 +68,40 @@ import numpy as np
 import torch
 import yaml
 
-from torch_awft._atomic import atomic_write
-from torch_awft._validation import Boolean, Interval, Options, Satisfies, invalid, register
-from torch_awft._validation import validate as validate_options
 from torch_awft.errors import ConfigError
-from torch_awft.training.checkpoints import load_checkpoint
+from torch_awft.training.checkpoints import load_checkpoint, start_or_resume
 from torch_awft.training.common import (
     atomic_text,
     atomic_torch,
     attach_log_file,
     console_logging,
-    descriptor_code_hash,
-    layered_config,
     lr_factor,
-    plain,
-    resolve_cache,
-    semantic_diff,
     write_metrics,
 )
+from torch_awft.training.fmap_config import (
+    _LOSSES,
+    _RESUME_FREE,
+    CONSTRAINTS,
+    DEFAULTS,
+    _shape_ids,
+    load_fmap_config,
+)
+from torch_awft.training.fmap_data import make_dataset, model_code_hash, prepare_shapes
+from torch_awft.training.fmap_model import (
+    _in_channels,
+    build_model,
+    checkpoint_state,
+    pair_loss,
+    validate,
+)
 
-__all__ = ["DEFAULTS", "FmapTrainResult", "export_model", "load_fmap_config", "main",
-           "model_code_hash", "pair_loss", "prepare_shapes", "train", "validate"]
+# the loop and the command line are defined here; the other names are re-exported from the
+# modules above, so that ``torch_awft.training.fmap`` stays the trainer's one import path
+__all__ = ["CONSTRAINTS", "DEFAULTS", "FmapTrainResult", "export_model", "load_fmap_config",
+           "main", "make_dataset", "model_code_hash", "pair_loss", "prepare_shapes", "train",
+           "validate"]
 
 log = logging.getLogger("torch_awft.training.fmap")
-
-_DATASETS = ("synthetic", "faust_r")
-_LOSSES = ("supervised", "unsupervised")
-
-#: Every configuration key with its default; a YAML file overrides any subset.
-DEFAULTS: dict[str, Any] = {
-    "name": None,
-    "dataset": "faust_r",  # faust_r | synthetic
-    "data_root": None,  # folder holding FAUST_r/ (default $AWFT_DATA_ROOT)
-    "cache": None,  # bases cache folder (None: $AWFT_CACHE_DIR or ~/.cache/torch_awft/bases)
-    "out": None,  # output folder (default out/train_fmap/<config name>)
-    "seed": 0,
-    "threads": None,  # torch.set_num_threads (None: torch's default)
-    "device": "cpu",
-    "input": "awft",  # one of torch_awft.nn.fmap_net.INPUTS
-    "frames": "aligned",  # aligned | reference
-    "synthetic": {"n_subjects": 2, "n_poses": 3, "resolution": 1, "seed": 0, "pose_scale": 1.0},
-    "shapes": {  # dataset indices: "a-b" (inclusive) or a list
-        "train": "0-69",
-        "val": "70-79",
-    },
-    "model": {
-        "out_channels": 256, "width": 128, "n_blocks": 4, "k": 30, "k_diffusion": 128,
-        "lam": 100.0, "mask": "resolvent", "gamma": 0.5, "dropout": 0.0, "temperature": 0.07,
-    },
-    "train": {
-        "epochs": 10,
-        "pairs_per_epoch": 100,
-        "max_minutes": None,  # wall-clock budget of the training loop (None: off)
-        "loss": "supervised",  # supervised | unsupervised
-        "w_sup": 1.0,
-        "w_orth": 1.0, "w_lap": 1.0e-3, "w_bij": 1.0,  # unsupervised weights
-        "w_couple": 1.0,  # spatial-spectral coupling with the soft point map (0: off)
-        "coupling_rows": 1024,  # rows of Y per direction in the coupling term (None: all)
-        "augment_rotation": None,  # random rotations (None: for the xyz input only)
-        "lr": 1.0e-3,
-        "weight_decay": 1.0e-4,
-        "lr_schedule": "cosine",  # constant | cosine
-        "lr_min_factor": 0.05,
-        "grad_clip": 1.0,  # max gradient norm (None: off)
-    },
-    "val": {"n_pairs": 10, "seed": 0},
-}
-
-# keys a --resume invocation may change
-_RESUME_FREE = {"out", "data_root", "cache", "threads", "name", "device"}
-
-
-# ---------------------------------------------------------------------------------------------
-# Configuration
-# ---------------------------------------------------------------------------------------------
-
-
-def load_fmap_config(
-    config: str | os.PathLike | Mapping[str, Any] | None = None,
-    overrides: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Defaults ← YAML file (or mapping) ← ``overrides`` (dotted keys), validated.
-
-    Raises
-    ------
-    ConfigError
-        Unreadable file, unknown key or bad value (the message names it).
-    """
-    cfg, where = layered_config(DEFAULTS, config, overrides)
-    _validate(cfg, where)
-    return cfg
-
-
-def _shape_spec(spec: Any) -> bool:
-    try:
-        _shape_ids(spec, "")
-    except ConfigError:
-        return False
-    return True
-
-
-_INT1, _REAL_POS = [Interval(int, 1, None)], [Interval(float, 0, None, closed="neither")]
-_SEED = [Interval(int, 0, None)]
-_SHAPES = [Satisfies(_shape_spec, "'a-b' with a <= b, an index or a non-empty list of indices",
-                     examples=["5-2", "abc", [], 2.5])]
-
-#: Constraints of the fmap training config (dotted keys), for the API, the YAML and the CLI.
-CONSTRAINTS = {
-    "dataset": [Options(_DATASETS)],
-    "frames": [Options(("aligned", "reference"))],
-    "seed": _SEED,
-    "threads": [*_INT1, None],
-    "synthetic.n_subjects": _INT1, "synthetic.n_poses": _INT1,
-    "synthetic.resolution": [Interval(int, 0, 4)], "synthetic.seed": _SEED,
-    "synthetic.pose_scale": [Interval(float, 0, None)],
-    "shapes.train": _SHAPES, "shapes.val": _SHAPES,
-    **{f"model.{key}": _INT1 for key in ("out_channels", "width", "k", "k_diffusion")},
-    "model.n_blocks": [Interval(int, 0, None)],
-    "model.lam": [Interval(float, 0, None)],
-    "model.temperature": [Interval(float, 0, None)],
-    "model.mask": [Options(("resolvent", "difference"))],
-    "model.gamma": _REAL_POS,
-    "model.dropout": [Interval(float, 0, 1, closed="left")],
-    "train.epochs": [Interval(int, 0, None)],
-    "train.pairs_per_epoch": _INT1,
-    "train.max_minutes": [*_REAL_POS, None],
-    "train.loss": [Options(_LOSSES)],
-    "train.coupling_rows": [*_INT1, None],
-    "train.augment_rotation": [Boolean(), None],
-    **{f"train.{key}": [Interval(float, 0, None)]
-       for key in ("w_sup", "w_orth", "w_lap", "w_bij", "w_couple", "weight_decay")},
-    "train.lr": _REAL_POS,
-    "train.lr_schedule": [Options(("constant", "cosine"))],
-    "train.lr_min_factor": [Interval(float, 0, 1)],
-    "train.grad_clip": [*_REAL_POS, None],
-    "val.n_pairs": _INT1,
-    "val.seed": _SEED,
-}
-
-
-def _validate(cfg: Mapping[str, Any], where: str) -> None:
-    from torch_awft.nn.fmap_net import INPUTS
-
-    validate_options(cfg, {**CONSTRAINTS, "input": [Options(sorted(INPUTS))]}, where)
-    m = cfg["model"]
-    if m["k_diffusion"] < m["k"]:
-        raise invalid(where, "model.k_diffusion", f"an int >= model.k ({m['k']})",
-                      m["k_diffusion"])
-
-
-register("fmap training config", CONSTRAINTS,
-         lambda name, value: load_fmap_config(overrides={name: value}))
-
-
-def _shape_ids(spec: Any, where: str) -> list[int]:
-    """Dataset indices from ``"a-b"`` (inclusive), an integer or a list of integers."""
-    if isinstance(spec, str):
-        parts = spec.split("-")
-        if len(parts) == 2 and all(p.strip().isdigit() for p in parts):
-            lo, hi = int(parts[0]), int(parts[1])
-            if lo <= hi:
-                return list(range(lo, hi + 1))
-        raise ConfigError(f"{where}: expected 'a-b' with a <= b or a list of indices, "
-                          f"got {spec!r}")
-    if isinstance(spec, int):
-        return [spec]
-    if isinstance(spec, Sequence) and spec and all(isinstance(i, int) for i in spec):
-        return [int(i) for i in spec]
-    raise ConfigError(f"{where}: expected 'a-b' or a non-empty list of indices, got {spec!r}")
-
-
-# ---------------------------------------------------------------------------------------------
-# Data
-# ---------------------------------------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=1)
-def model_code_hash() -> str:
-    """Hash of the sources that compute the model's inputs and features (the descriptor code,
-    the gradient operators, DiffusionNet and the fmap model)."""
-    h = hashlib.sha256(descriptor_code_hash().encode())
-    for mod in ("torch_awft.geometry.gradients", "torch_awft.nn.diffusion_net",
-                "torch_awft.nn.fmap_inputs", "torch_awft.nn.fmap_layer",
-                "torch_awft.nn.fmap_losses", "torch_awft.nn.fmap_net"):
-        h.update(Path(importlib.import_module(mod).__file__).read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _inputs_code_hash() -> str:
-    h = hashlib.sha256(descriptor_code_hash().encode())
-    for mod in ("torch_awft.geometry.gradients", "torch_awft.nn.fmap_inputs"):
-        h.update(Path(importlib.import_module(mod).__file__).read_bytes())
-    return h.hexdigest()[:16]
-
-
-def make_dataset(cfg: Mapping[str, Any], split: str = "train"):
-    """The configured dataset, with lazy bases (the ``paper-awft`` operators) via the cache."""
-    from torch_awft.nn.descriptors import preset_config
-
-    cache = resolve_cache(cfg["cache"])
-    kw = {"cache": None if cache is None else str(cache),
-          "precompute_config": preset_config("paper-awft", cfg["frames"])}
-    if cfg["dataset"] == "synthetic":
-        from torch_awft.data.synthetic import SyntheticHumans
-
-        return SyntheticHumans(**cfg["synthetic"], **kw)
-    from torch_awft.data.faust_r import FaustR
-
-    return FaustR(cfg["data_root"], split=split, **kw)
-
-
-def _input_key(sample: Any, cfg: Mapping[str, Any]) -> str:
-    """Content key of one shape's cached inputs (mesh bytes, input, frames, K_d, code)."""
-    from torch_awft.geometry.cache import cache_key
-
-    params = {"what": "fmap-net-input", "version": 2, "input": cfg["input"],
-              "frames": cfg["frames"], "k_diffusion": int(cfg["model"]["k_diffusion"]),
-              "code": _inputs_code_hash()}
-    return cache_key(sample.mesh.vertices, sample.mesh.faces, params)
-
-
-_ARRAYS = ("desc", "evecs", "evals", "mass", "grad_rows", "grad_cols", "grad_vals", "area")
-
-
-def _load_inputs(path: Path | None, n: int, kd: int) -> dict[str, np.ndarray] | None:
-    if path is None or not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            d = {k: z[k] for k in _ARRAYS}
-    except (OSError, ValueError, KeyError):
-        return None
-    ok = (d["desc"].shape[0] == n and d["evecs"].shape == (n, kd) and d["evals"].shape == (kd,)
-          and d["mass"].shape == (n,) and d["grad_rows"].shape == d["grad_vals"].shape
-          and all(np.isfinite(d[k]).all() for k in ("desc", "evecs", "evals", "mass",
-                                                    "grad_vals")))
-    return d if ok else None
-
-
-def prepare_shapes(dataset: Any, indices: Sequence[int], cfg: Mapping[str, Any], *,
-                   progress: bool = True, desc: str = "shapes") -> dict[int, Any]:
-    """:class:`~torch_awft.nn.fmap_net.FmapShape` of each shape (inputs, eigenpairs, gradient
-    operators), computed once and kept in ``<cache>/fmap_inputs/<key>.npz``."""
-    from tqdm import tqdm
-
-    from torch_awft.nn.fmap_net import make_shape, shape_arrays
-
-    kd = int(cfg["model"]["k_diffusion"])
-    cache = resolve_cache(cfg["cache"])
-    folder = None if cache is None else cache / "fmap_inputs"
-    learn = cfg["input"] == "awft-learn"
-    out: dict[int, Any] = {}
-    for i in tqdm(list(indices), desc=desc, unit="shape", disable=not progress, file=sys.stderr):
-        if not 0 <= i < len(dataset):
-            raise ConfigError(f"shape index {i} outside {dataset!r} (0..{len(dataset) - 1})")
-        s = dataset[i]
-        if s.vts is None:
-            raise ConfigError(f"{s.name}: no correspondence rows (vts); cannot train on it")
-        path = None if folder is None else folder / f"{_input_key(s, cfg)}.npz"
-        arrays = _load_inputs(path, s.n_vertices, kd)
-        if arrays is None:
-            arrays = shape_arrays(s.mesh, cfg["input"], s.bases, k_diffusion=kd,
-                                  frames=cfg["frames"])
-            if path is not None:
-                with atomic_write(path) as fh:
-                    np.savez(fh, **arrays)
-        out[int(i)] = make_shape(arrays, name=s.name, bases=s.bases if learn else None,
-                                 vertices=s.mesh.vertices, vts=s.vts)
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# Model, loss, validation
-# ---------------------------------------------------------------------------------------------
-
-
-def build_model(cfg: Mapping[str, Any], in_channels: int):
-    """The :class:`~torch_awft.nn.fmap_net.FmapNet` of a config."""
-    from torch_awft.nn.fmap_net import FmapNet
-
-    m = cfg["model"]
-    return FmapNet(in_channels, input=cfg["input"], out_channels=m["out_channels"],
-                   width=m["width"], n_blocks=m["n_blocks"], k=m["k"],
-                   k_diffusion=m["k_diffusion"], lam=float(m["lam"]), mask=m["mask"],
-                   gamma=float(m["gamma"]), dropout=float(m["dropout"]),
-                   temperature=float(m["temperature"]), frames=cfg["frames"])
-
-
-def _in_channels(cfg: Mapping[str, Any], shape: Any) -> int:
-    if cfg["input"] == "awft-learn":
-        from torch_awft.nn.descriptors import PRESETS
-
-        p = PRESETS["paper-awft80"]
-        return len(p.taus) * len(p.slots) * len(p.functions)
-    return int(shape.desc.shape[1])
-
-
-def _gt_fmap(x: Any, y: Any, k: int) -> torch.Tensor:
-    from torch_awft.nn.fmap_net import ground_truth_fmap
-
-    return ground_truth_fmap(x.ops.evecs[:, :k], y.ops.evecs[:, :k], y.ops.mass, x.vts, y.vts)
-
-
-def _random_rotation(gen: torch.Generator, dtype: torch.dtype) -> torch.Tensor:
-    """A uniformly random 3 × 3 rotation (QR of a Gaussian matrix, signs fixed)."""
-    q, r = torch.linalg.qr(torch.randn(3, 3, generator=gen, dtype=torch.float64))
-    q = q * torch.sign(torch.diagonal(r)).unsqueeze(0)
-    if torch.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q.to(dtype)
-
-
-def pair_loss(model, x: Any, y: Any, tc: Mapping[str, Any], *,
-              gen: torch.Generator | None = None, rotate: bool = False):
-    """Loss of one ordered pair and its parts (floats); see the module docstring."""
-    from torch_awft.nn.fmap_net import coupling_loss, fmap_supervised_loss, fmap_unsupervised_loss
-
-    gen = gen if gen is not None else torch.default_generator
-    dx = x.desc @ _random_rotation(gen, x.desc.dtype).T if rotate else None
-    dy = y.desc @ _random_rotation(gen, y.desc.dtype).T if rotate else None
-    fx, fy = model.features(x, dx), model.features(y, dy)
-    c_xy, c_yx = model.fmap(fx, fy, x, y), model.fmap(fy, fx, y, x)
-    k = model.k
-    parts: dict[str, float] = {}
-    if tc["loss"] == "supervised":
-        sup = 0.5 * (fmap_supervised_loss(c_xy, _gt_fmap(x, y, k))
-                     + fmap_supervised_loss(c_yx, _gt_fmap(y, x, k)))
-        loss = float(tc["w_sup"]) * sup
-        parts["sup"] = float(sup.detach())
-    else:
-        loss, parts = fmap_unsupervised_loss(c_xy, x.ops.evals[:k], y.ops.evals[:k], c_yx,
-                                             w_orth=float(tc["w_orth"]),
-                                             w_lap=float(tc["w_lap"]), w_bij=float(tc["w_bij"]))
-    if float(tc["w_couple"]) > 0:
-        nr = tc["coupling_rows"]
-
-        def rows(n: int):
-            return None if nr is None or nr >= n else torch.randperm(n, generator=gen)[:nr]
-
-        dt = fx.dtype
-        cp = 0.5 * (
-            coupling_loss(fx, fy, c_xy, x.ops.evecs.to(dt), y.ops.evecs.to(dt),
-                          y.ops.mass.to(dt), temperature=model.temperature,
-                          rows=rows(y.ops.n_vertices))
-            + coupling_loss(fy, fx, c_yx, y.ops.evecs.to(dt), x.ops.evecs.to(dt),
-                            x.ops.mass.to(dt), temperature=model.temperature,
-                            rows=rows(x.ops.n_vertices)))
-        loss = loss + float(tc["w_couple"]) * cp
-        parts["couple"] = float(cp.detach())
-    return loss, parts
-
-
-@torch.no_grad()
-def validate(model, shapes: Mapping[int, Any], pairs: Sequence[tuple[int, int]]):
-    """Test-time map (nearest features) error: mean Euclidean distance / √area on the vts
-    rows, and ‖C_xy − C_gt‖²."""
-    from torch_awft.nn.fmap_net import feature_point_map
-
-    was = model.training
-    model.eval()
-    feats = {i: model.features(s) for i, s in shapes.items()}
-    errs, ferrs = [], []
-    for i, j in pairs:
-        x, y = shapes[i], shapes[j]
-        c_xy = model.fmap(feats[i], feats[j], x, y)
-        p2p = feature_point_map(feats[i], feats[j])
-        vx, vy = x.vts.numpy(), y.vts.numpy()
-        e = np.linalg.norm(y.vertices[p2p[vx]] - y.vertices[vy], axis=1) / math.sqrt(y.area)
-        errs.append(float(e.mean()))
-        ferrs.append(float((c_xy - _gt_fmap(x, y, model.k).to(c_xy)).square().sum()))
-    model.train(was)
-    return {"err": float(np.mean(errs)), "fmap_err": float(np.mean(ferrs)),
-            "pairs": [[shapes[i].name, shapes[j].name, e]
-                      for (i, j), e in zip(pairs, errs, strict=True)]}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -482,32 +144,12 @@ def train(
     command : the command line, stored in the checkpoints (default ``sys.argv``)
     """
     t_start = time.perf_counter()
-    overrides = dict(overrides or {})
-    if out is not None:
-        overrides["out"] = str(out)
-    cfg = load_fmap_config(config, overrides)
-    if cfg["out"] is None:
-        cfg["out"] = str(Path("out") / "train_fmap" / (cfg["name"] or cfg["dataset"]))
-    out_dir = Path(cfg["out"]).expanduser()
+    cfg, out_dir, ckpt = start_or_resume(
+        config, out=out, resume=resume, overrides=overrides, load_config=load_fmap_config,
+        free=_RESUME_FREE, checkpoint="last.pt", default_out="train_fmap")
     last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
-    ckpt = None
-    if resume and last_path.is_file():
-        ckpt = load_checkpoint(last_path)
-        old = load_fmap_config(ckpt["config"])
-        if config is None:
-            cfg = load_fmap_config(old, overrides)
-        # the budget (epochs, max_minutes) may grow on resume; nothing that changes a step
-        diff = [k for k in semantic_diff(cfg, old, _RESUME_FREE) if k != "train.max_minutes"]
-        if diff:
-            raise ConfigError(f"--resume: the config differs from {last_path}'s in {diff}; only "
-                              f"train.epochs, train.max_minutes and {sorted(_RESUME_FREE)} may "
-                              "change")
-    elif resume:
+    if resume and ckpt is None:
         log.info("--resume: no %s yet, starting a new run", last_path)
-    cfg["out"] = str(out_dir)
-    cache = resolve_cache(cfg["cache"])
-    cfg["cache"] = None if cache is None else str(cache)
-    cfg = plain(cfg)
     if cfg["threads"] is not None:
         torch.set_num_threads(int(cfg["threads"]))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -519,28 +161,6 @@ def train(
     finally:
         log.removeHandler(handler)
         handler.close()
-
-
-def _checkpoint(cfg, model, opt, rng, gen, epoch, step, metrics, best, command, seconds):
-    from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
-
-    return {
-        "kind": "fmap_net",
-        "format": CHECKPOINT_FORMAT,
-        "model_config": plain(model.config()),
-        "model_state": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "optimizer_state": opt.state_dict(),
-        "epoch": epoch,
-        "step": step,
-        "rng": {"torch_global": torch.get_rng_state(), "numpy": plain(rng.bit_generator.state),
-                "steps": gen.get_state()},
-        "config": cfg,
-        "metrics": plain(metrics),
-        "best": best,
-        "code_hash": model_code_hash(),
-        "command": command,
-        "train_seconds": float(seconds),
-    }
 
 
 def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start, command):
@@ -660,7 +280,7 @@ def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start
         improved = best is None or val["err"] < best["val_err"]
         if improved:
             best = {"epoch": epoch, "val_err": val["err"]}
-        state = _checkpoint(cfg, model, opt, rng, gen, epoch, step, metrics, best, command,
+        state = checkpoint_state(cfg, model, opt, rng, gen, epoch, step, metrics, best, command,
                             train_seconds)
         atomic_torch(last_path, state)
         if improved:
@@ -775,4 +395,3 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
         print(f"best val err {(res.best or {}).get('val_err', float('nan')):.4f} "
               f"(epoch {(res.best or {}).get('epoch')}); {res.seconds:.1f} s; "
               f"checkpoints in {res.out}")
-    return 0

@@ -104,7 +104,7 @@ from torch_awft.training.checkpoints import (
     check_format,
     load_checkpoint,
     restore_rng,
-    resume_config,
+    start_or_resume,
     write_checkpoints,
 )
 from torch_awft.training.common import (
@@ -112,8 +112,6 @@ from torch_awft.training.common import (
     attach_log_file,
     console_logging,
     lr_factor,
-    plain,
-    resolve_cache,
     write_metrics,
 )
 from torch_awft.training.distributed import (
@@ -202,24 +200,12 @@ def train(
     stop_after : stop after this epoch (an interruption, for tests); resume later
     """
     t_start = time.perf_counter()
-    overrides = dict(overrides or {})
-    if out is not None:
-        overrides["out"] = str(out)
-    cfg = load_training_config(config, overrides)
-    if cfg["out"] is None:
-        cfg["out"] = str(Path("out") / "train" / (cfg["name"] or cfg["dataset"]))
-    out_dir = Path(cfg["out"]).expanduser()
+    cfg, out_dir, ckpt = start_or_resume(
+        config, out=out, resume=resume, overrides=overrides, load_config=load_training_config,
+        free=_RESUME_FREE, checkpoint="checkpoint.pt", default_out="train", leaves=("hard",))
     ckpt_path, best_path = out_dir / "checkpoint.pt", out_dir / "best.pt"
-
-    ckpt = None
-    if resume and ckpt_path.is_file():
-        cfg, ckpt = resume_config(ckpt_path, cfg, config, overrides, load_training_config,
-                                  _RESUME_FREE, leaves=("hard",))
-    elif resume and dist_from_env().is_main:
+    if resume and ckpt is None and dist_from_env().is_main:
         log.info("--resume: no %s yet, starting a new run", ckpt_path)
-    cfg["out"] = str(out_dir)
-    cfg["cache"] = None if resolve_cache(cfg["cache"]) is None else str(resolve_cache(cfg["cache"]))
-    cfg = plain(cfg)
 
     dist = dist_from_env()
     if dist.enabled and int(cfg["train"]["triplets_per_pair"]) < dist.world_size:
