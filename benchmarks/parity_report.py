@@ -47,6 +47,7 @@ import torch_awft
 from torch_awft import load_mesh, precompute, principal_curvature
 from torch_awft._atomic import atomic_write
 from torch_awft.geometry import functions as fn
+from torch_awft.geometry.bases import parse_operator_label
 from torch_awft.geometry.frames import face_directions, face_frames
 from torch_awft.geometry.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
 from torch_awft.nn.descriptors import compute_descriptor, preset_config
@@ -232,11 +233,7 @@ def pipeline_rows(ref: dict, case: str, eigen_method: str = "auto"
     lam1: dict[str, float] = {}
     subspace: dict[str, float] = {}
     for name in EIGEN_NAMES:
-        if name == "iso":
-            lam, phi = bases.basis(0.0, 0.0)
-        else:
-            alpha, deg = name[1:].split("_t")
-            lam, phi = bases.basis(float(alpha), math.radians(float(deg)))
+        lam, phi = bases.basis(*parse_operator_label(name))
         lam_ref = e[f"evals_{name}"]
         rel[name] = float(np.max(np.abs(lam[1:] - lam_ref[1:]) / lam_ref[1:]))
         lam1[name] = float(lam[0])

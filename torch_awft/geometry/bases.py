@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import decimal
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 from torch_awft.errors import ConfigError
 
 __all__ = ["MissingOperatorError", "OperatorConfig", "SpectralBases", "canonical_config",
-           "find_operator"]
+           "find_operator", "operator_label", "parse_operator_label"]
 
 
 class OperatorConfig(NamedTuple):
@@ -36,9 +37,42 @@ class OperatorConfig(NamedTuple):
 
     @property
     def label(self) -> str:
-        if self.isotropic:
-            return "iso"
-        return f"a{self.alpha:g}_t{math.degrees(self.theta):g}"
+        """Short name, ``"iso"`` or ``"a<alpha>_t<theta in degrees>"`` (:func:`operator_label`)."""
+        return operator_label(self.alpha, self.theta)
+
+
+#: Short operator labels: ``iso`` or ``a<alpha>_t<theta in degrees>`` (numbers as ``%g``).
+_LABEL = re.compile(r"a(?P<alpha>[0-9.eE+-]+)_t(?P<deg>[0-9.eE+-]+)")
+
+
+def operator_label(alpha: float, theta: float) -> str:
+    """The package's one short label of operator (α, θ), θ in radians: ``"iso"`` for α = 0,
+    else ``f"a{α:g}_t{degrees(θ):g}"`` (``"a100_t45"``).  Channel names, cache provenance,
+    saliency maps and messages all use it; :func:`parse_operator_label` reads it back."""
+    if float(alpha) == 0.0:
+        return "iso"
+    return f"a{float(alpha):g}_t{math.degrees(float(theta)):g}"
+
+
+def parse_operator_label(label: str) -> OperatorConfig:
+    """The :class:`OperatorConfig` of an :func:`operator_label` (θ back in radians, canonical).
+
+    Raises
+    ------
+    ValueError
+        ``label`` is neither ``"iso"`` nor ``"a<alpha>_t<degrees>"``.
+    """
+    text = str(label).strip()
+    if text == "iso":
+        return OperatorConfig(0.0, 0.0)
+    m = _LABEL.fullmatch(text)
+    try:
+        if m is None:
+            raise ValueError
+        return canonical_config(float(m["alpha"]), math.radians(float(m["deg"])))
+    except ValueError:
+        raise ValueError(f"operator label {label!r}: expected 'iso' or 'a<alpha>_t<degrees>' "
+                         "(e.g. 'a100_t45')") from None
 
 
 def canonical_config(alpha: float, theta: float) -> OperatorConfig:

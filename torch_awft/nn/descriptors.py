@@ -51,7 +51,7 @@ import torch
 
 from torch_awft.errors import ConfigError
 from torch_awft.geometry import functions as fn
-from torch_awft.geometry.bases import SpectralBases, canonical_config
+from torch_awft.geometry.bases import SpectralBases, canonical_config, operator_label
 from torch_awft.geometry.cache import mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
@@ -210,7 +210,7 @@ def _names(p: DescriptorPreset, n_freq: int) -> list[str]:
                             None if p.mode == "twp" else n_freq)
     names = []
     for d in labels:
-        op = "iso" if d["isotropic"] else f"a{d['alpha']:g}_t{d['theta_deg']:g}"
+        op = operator_label(d["alpha"], d["theta"])
         names.append(f"tau={d['tau']:g}|{op}|{d['function']}"
                      + (f"|k={d['k']}" if "k" in d else ""))
     return names

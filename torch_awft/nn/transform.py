@@ -55,6 +55,7 @@ import torch
 from torch import Tensor
 
 from torch_awft._validation import Boolean, Interval, register, validate
+from torch_awft.geometry.bases import operator_label
 from torch_awft.nn._chunks import _chunk_plan, _coefficient_blocks
 from torch_awft.nn.windows import (
     _safe_sqrt,
@@ -419,7 +420,8 @@ def channel_labels(
     -------
     list of dict
         Keys ``index, tau, alpha, theta, theta_deg, isotropic, function, freq0, name``
-        (and ``k``).
+        (and ``k``); ``name`` is ``tau<τ>/<operator label>/<function>[/k<k>]`` with the
+        label of :func:`~torch_awft.geometry.bases.operator_label`.
     """
     if isinstance(function_names, int):
         function_names = [f"f{i}" for i in range(function_names)]
@@ -430,7 +432,7 @@ def channel_labels(
         for cfg in configs:
             alpha, theta = float(cfg[0]), float(cfg[1])
             iso = alpha == 0.0
-            op = "iso" if iso else f"a{alpha:g}_t{math.degrees(theta):g}"
+            op = operator_label(alpha, theta)
             for fname in function_names:
                 for kk in ks:
                     d: dict[str, Any] = {

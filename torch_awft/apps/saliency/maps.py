@@ -5,7 +5,6 @@ Steps 1–2 of :mod:`torch_awft.apps.saliency`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any, Literal, NamedTuple
 
@@ -22,7 +21,7 @@ from torch_awft.apps.saliency._options import (
     PAPER_THETAS,
     MeshLike,
 )
-from torch_awft.geometry.bases import SpectralBases
+from torch_awft.geometry.bases import SpectralBases, operator_label
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.functions import log_curvature
 from torch_awft.geometry.mesh import load_mesh
@@ -78,8 +77,7 @@ class MapSpec(NamedTuple):
 
     @property
     def label(self) -> str:
-        op = "iso" if self.alpha == 0 else f"a{self.alpha:g}_t{math.degrees(self.theta):g}"
-        return f"tau{self.tau:g}/{op}"
+        return f"tau{self.tau:g}/{operator_label(self.alpha, self.theta)}"
 
 
 def map_specs(
