@@ -73,3 +73,35 @@ def test_semantic_diff_free_keys_top_level_and_dotted():
     assert semantic_diff(new, old, {"out"}) == ["train.lr", "train.max_minutes"]
     assert semantic_diff(new, old, {"out", "train.max_minutes"}) == ["train.lr"]
     assert semantic_diff(new, old, set()) == ["out", "train.lr", "train.max_minutes"]
+
+
+def test_one_reader_of_torch_files(tmp_path):
+    """Every torch file the package reads goes through nn._checkpoint.load_weights: the
+    trainers' load_checkpoint (and so every resume) and load_fmap_checkpoint alike."""
+    import ast
+    import re
+    from pathlib import Path
+
+    import torch_awft
+    from torch_awft.nn.fmap_net import load_fmap_checkpoint
+    from torch_awft.training.checkpoints import load_checkpoint
+
+    def calls_torch_load(path: Path) -> bool:
+        return any(isinstance(n, ast.Call) and ast.unparse(n.func) == "torch.load"
+                   for n in ast.walk(ast.parse(path.read_text(encoding="utf-8"))))
+
+    root = Path(torch_awft.__file__).parent
+    readers = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.py")
+                     if calls_torch_load(p))
+    assert readers == ["nn/_checkpoint.py"]
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    for read, what in ((load_checkpoint, "training checkpoint"),
+                       (load_fmap_checkpoint, "functional-map checkpoint")):
+        with pytest.raises(ConfigError, match=re.escape(f"{bad}: cannot read {what}")) as exc:
+            read(bad)
+        assert "\n" not in str(exc.value)
+    with pytest.raises(ConfigError, match=re.escape(f"{bad}: cannot read training checkpoint")):
+        start_or_resume(None, out=tmp_path, resume=True, overrides={},
+                        load_config=fmap.load_fmap_config, free=fmap._RESUME_FREE,
+                        checkpoint="bad.pt", default_out="train_fmap")
