@@ -11,6 +11,7 @@ of the docstring, where the shapes and dtypes are given.
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
 import inspect
 import pkgutil
@@ -52,6 +53,16 @@ def _modules(layer: str):
             yield importlib.import_module(info.name)
 
 
+def _imported_names(mod) -> set[str]:
+    """Names that ``mod`` binds by a module-level ``from ... import``."""
+    try:
+        tree = ast.parse(inspect.getsource(mod))
+    except (OSError, TypeError):
+        return set()
+    return {alias.asname or alias.name for node in tree.body
+            if isinstance(node, ast.ImportFrom) for alias in node.names}
+
+
 def _defined_in(mod, name: str) -> bool:
     """Whether ``mod.name`` is defined in ``mod``, not re-exported from elsewhere.  A constant
     has no ``__module__``: in a package it counts as a re-export when a sub-module exports the
@@ -59,6 +70,8 @@ def _defined_in(mod, name: str) -> bool:
     obj = getattr(mod, name, None)
     if hasattr(obj, "__module__"):
         return obj.__module__ == mod.__name__
+    if name in _imported_names(mod):  # ``from .x import NAME``: defined in x
+        return False
     if hasattr(mod, "__path__"):
         for sub_name, sub in list(sys.modules.items()):
             if (sub_name.startswith(mod.__name__ + ".") and sub is not None
