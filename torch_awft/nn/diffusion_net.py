@@ -62,8 +62,17 @@ class SurfaceOperators:
         import scipy.sparse as sp
 
         g = sp.vstack([sp.coo_matrix(grad_x), sp.coo_matrix(grad_y)]).tocoo()
-        idx = torch.as_tensor(np.stack([g.row, g.col]).astype(np.int64))
-        grad = torch.sparse_coo_tensor(idx, torch.as_tensor(g.data), g.shape, dtype=dtype,
+        return cls.from_coo(evecs, evals, mass, g.row, g.col, g.data, dtype=dtype,
+                            device=device)
+
+    @classmethod
+    def from_coo(cls, evecs: Any, evals: Any, mass: Any, rows: Any, cols: Any, vals: Any, *,
+                 dtype: torch.dtype = torch.float32, device: Any = None) -> SurfaceOperators:
+        """From arrays ``evecs (N, K)``, ``evals (K,)``, ``mass (N,)`` and the stacked
+        ``(2N × N)`` tangent gradient ``[G_x; G_y]`` as COO ``rows, cols, vals (E,)``."""
+        n = int(np.shape(evecs)[0])
+        idx = torch.as_tensor(np.stack([rows, cols]).astype(np.int64))
+        grad = torch.sparse_coo_tensor(idx, torch.as_tensor(vals), (2 * n, n), dtype=dtype,
                                        device=device, check_invariants=False).coalesce()
         return cls(torch.as_tensor(np.asarray(evecs), dtype=dtype, device=device),
                    torch.as_tensor(np.asarray(evals), dtype=dtype, device=device),

@@ -139,13 +139,9 @@ def make_shape(arrays: Mapping[str, NDArray], *, name: str = "", bases: Any = No
                vertices: NDArray | None = None, vts: NDArray | None = None,
                dtype: torch.dtype = torch.float32) -> FmapShape:
     """A :class:`FmapShape` from the arrays of :func:`shape_arrays`."""
-    n = arrays["evecs"].shape[0]
-    idx = torch.as_tensor(np.stack([arrays["grad_rows"], arrays["grad_cols"]]))
-    grad = torch.sparse_coo_tensor(idx, torch.as_tensor(arrays["grad_vals"]), (2 * n, n),
-                                   dtype=dtype, check_invariants=False).coalesce()
-    ops = SurfaceOperators(torch.as_tensor(arrays["evecs"], dtype=dtype),
-                           torch.as_tensor(arrays["evals"], dtype=dtype),
-                           torch.as_tensor(arrays["mass"], dtype=dtype), grad)
+    ops = SurfaceOperators.from_coo(arrays["evecs"], arrays["evals"], arrays["mass"],
+                                    arrays["grad_rows"], arrays["grad_cols"],
+                                    arrays["grad_vals"], dtype=dtype)
     return FmapShape(name=name, ops=ops, desc=torch.as_tensor(arrays["desc"], dtype=dtype),
                      bases=bases, vertices=None if vertices is None else np.asarray(vertices),
                      vts=None if vts is None else torch.as_tensor(np.asarray(vts, np.int64)),
