@@ -133,15 +133,9 @@ def train(
 ) -> FmapTrainResult:
     """Train as configured (see the module docstring).
 
-    Parameters
-    ----------
-    config : YAML path or mapping (None: the defaults; with ``resume``, the checkpoint's)
-    out : output folder (overrides ``config["out"]``)
-    resume : continue from ``OUT/last.pt`` when it exists (else start afresh)
-    overrides : dotted keys, e.g. ``{"train.epochs": 3, "data_root": ...}``
-    progress : tqdm bars on stderr
-    stop_after : stop after this epoch (an interruption, for tests); resume later
-    command : the command line, stored in the checkpoints (default ``sys.argv``)
+    The parameters are those of :func:`torch_awft.training.triplet.train` (``resume``
+    continues from ``OUT/last.pt``; a resumed run may also change ``train.max_minutes``), plus
+    ``command``, the command line stored in the checkpoints (default ``sys.argv``).
     """
     t_start = time.perf_counter()
     cfg, out_dir, ckpt = start_or_resume(
