@@ -5,7 +5,6 @@ Steps 1–2 of :mod:`torch_awft.apps.saliency`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any, Literal, NamedTuple
 
@@ -22,7 +21,7 @@ from torch_awft.apps.saliency._options import (
     PAPER_THETAS,
     MeshLike,
 )
-from torch_awft.geometry.bases import SpectralBases
+from torch_awft.geometry.bases import SpectralBases, operator_label
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.functions import log_curvature
 from torch_awft.geometry.mesh import load_mesh
@@ -78,8 +77,7 @@ class MapSpec(NamedTuple):
 
     @property
     def label(self) -> str:
-        op = "iso" if self.alpha == 0 else f"a{self.alpha:g}_t{math.degrees(self.theta):g}"
-        return f"tau{self.tau:g}/{op}"
+        return f"tau{self.tau:g}/{operator_label(self.alpha, self.theta)}"
 
 
 def map_specs(
@@ -149,6 +147,7 @@ def saliency_maps(
     """
     import torch
 
+    from torch_awft.nn.batching import bases_tensors
     from torch_awft.nn.transform import total_weighted_power
 
     m = load_mesh(mesh)
@@ -170,13 +169,8 @@ def saliency_maps(
     ops = sorted({s.operator for s in specs})
     tau_list = sorted({s.tau for s in specs})
     dtype = torch.float64 if bases.evecs.dtype == np.float64 else torch.float32
-    if ops == list(range(ops[0], ops[-1] + 1)):  # a view, no copy of the (O, N, K) array
-        ev = bases.evecs[ops[0] : ops[-1] + 1, :, :kk]
-    else:
-        ev = bases.evecs[ops, :, :kk]
-    evecs = torch.as_tensor(np.ascontiguousarray(ev), dtype=dtype)
-    evals = torch.as_tensor(bases.evals[ops, :kk], dtype=dtype)
-    mass = torch.as_tensor(bases.mass, dtype=dtype)
+    # the eigenvalues in the working dtype too (as the maps were always computed)
+    evecs, evals, mass, _ = bases_tensors(bases, ops, kk, dtype=dtype, evals_dtype=dtype)
     phase("%s: %d saliency maps (%d operators x %d scales, K=%d)", m.source, len(specs),
           len(ops), len(tau_list), kk)
     with torch.no_grad():
