@@ -118,14 +118,24 @@ def descriptor_code_hash() -> str:
     return h.hexdigest()[:16]
 
 
+_CONSOLE_HANDLERS: dict[str, logging.Handler] = {}  # logger name -> the handler added below
+
+
 def console_logging(log: logging.Logger, quiet: bool) -> None:
-    """Timestamped INFO lines on stdout (WARNING with ``quiet``) unless logging is configured."""
+    """Timestamped INFO lines on stdout (WARNING with ``quiet``) unless logging is configured.
+
+    The level sits on the console handler, not only on the logger: ``attach_log_file`` lowers
+    the logger to INFO for ``train.log``, which must not make a quiet console talk."""
+    level = logging.WARNING if quiet else logging.INFO
     if not log.handlers and not logging.getLogger().handlers:
         h = logging.StreamHandler(sys.stdout)
         h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        _CONSOLE_HANDLERS[log.name] = h
         log.addHandler(h)
         log.propagate = False
-    log.setLevel(logging.WARNING if quiet else logging.INFO)
+    if log.name in _CONSOLE_HANDLERS:
+        _CONSOLE_HANDLERS[log.name].setLevel(level)
+    log.setLevel(level)
 
 
 def resolve_cache(value: Any) -> Path | None:

@@ -378,13 +378,13 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                      "train.loss": args.loss, "train.max_minutes": args.max_minutes,
                      "input": args.input, "device": args.device,
                      "seed": args.seed, "cache": args.cache, "threads": args.threads}
-        command = " ".join(["python training/train_fmap.py", *argv])
+        command = " ".join([prog or "python training/train_fmap.py", *argv])
         res = train(args.config, out=args.out, resume=args.resume, overrides=overrides,
                     progress=not args.no_progress, stop_after=args.stop_after,
                     command=command)
     except (TorchAWFTError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
     if not args.quiet:
         print(f"best val err {(res.best or {}).get('val_err', float('nan')):.4f} "
               f"(epoch {(res.best or {}).get('epoch')}); {res.seconds:.1f} s; "
