@@ -422,7 +422,7 @@ def map_colors(vertices: ArrayLike) -> NDArray[np.float64]:
 def _pushed_colors(colors_x: NDArray, map_xy: NDArray, vertices_y: NDArray) -> NDArray:
     """Target colours (N_y, 3): the mean colour of the source vertices mapped to each target
     vertex; vertices no source vertex reaches take their nearest reached vertex's colour."""
-    from scipy.spatial import cKDTree
+    from torch_awft.spectral.neighbours import nearest_rows
 
     n_y = vertices_y.shape[0]
     count = np.bincount(map_xy, minlength=n_y).astype(np.float64)
@@ -431,7 +431,7 @@ def _pushed_colors(colors_x: NDArray, map_xy: NDArray, vertices_y: NDArray) -> N
     out[hit] /= count[hit, None]
     if not hit.all():
         reached = np.flatnonzero(hit)
-        nearest = cKDTree(vertices_y[reached]).query(vertices_y[~hit])[1]
+        nearest = nearest_rows(vertices_y[~hit], vertices_y[reached], method="kdtree")
         out[~hit] = out[reached[nearest]]
     return out
 

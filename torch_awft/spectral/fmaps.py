@@ -40,8 +40,9 @@ Modules
 -------
 The code lives by concern in :mod:`~torch_awft.spectral.operators` (per-shape terms and
 :class:`SpectralShape`), :mod:`~torch_awft.spectral.energy` (the energy, its weights and
-solvers), :mod:`~torch_awft.spectral.pointmaps` (point maps and the nearest-neighbour kernel)
-and :mod:`~torch_awft.spectral.zoomout`; this module holds the one-call pipeline
+solvers), :mod:`~torch_awft.spectral.pointmaps` (point maps),
+:mod:`~torch_awft.spectral.neighbours` (the nearest-neighbour kernel) and
+:mod:`~torch_awft.spectral.zoomout`; this module holds the one-call pipeline
 (:class:`FmapSettings`, :func:`match_shapes`) and re-exports the public names of the others.
 """
 
@@ -63,7 +64,8 @@ from torch_awft.spectral.operators import (
     project,
     spectral_shape,
 )
-from torch_awft.spectral.pointmaps import fmap_from_point_map, nearest_rows, point_map
+from torch_awft.spectral.neighbours import nearest_rows
+from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 from torch_awft.spectral.zoomout import zoomout, zoomout_energy
 
 __all__ = [

@@ -49,7 +49,7 @@ def fmap_to_map(c_yx: ArrayLike, evecs_x: ArrayLike, evecs_y: ArrayLike, *,
     ----------
     c_yx : (K_x, K_y) float
     evecs_x : (N_x, ≥K_x) float, evecs_y : (N_y, ≥K_y) float
-    dtype : precision of the nearest-neighbour search (:func:`.pointmaps.nearest_rows`)
+    dtype : precision of the nearest-neighbour search (:func:`.neighbours.nearest_rows`)
     """
     return point_map(c_yx, evecs_y, evecs_x, dtype=dtype)
 

@@ -1,5 +1,5 @@
-"""Point maps ↔ functional maps, and the one nearest-neighbour kernel of the package
-(:func:`nearest_rows`).
+"""Point maps ↔ functional maps, by the package's one nearest-neighbour kernel
+(:func:`~torch_awft.spectral.neighbours.nearest_rows`, re-exported here).
 
 Layer spectral (numpy / scipy).  The functions here are phrased from the functional map's
 point of view (``C`` of shape (k_tgt, k_src) carries functions from the source to the target;
@@ -11,57 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from torch_awft.spectral._arrays import f64
+from torch_awft.spectral.neighbours import nearest_rows
 from torch_awft.spectral.operators import project
 
 __all__ = ["fmap_from_point_map", "nearest_rows", "point_map"]
-
-# Rows of the query block in the brute-force nearest-neighbour search (about 10 MB of float32
-# distances per block against 5k reference rows; larger blocks were slower, out of cache).
-_NN_BLOCK = 512
-
-
-def nearest_rows(
-    query: ArrayLike, reference: ArrayLike, *, method: str = "auto",
-    dtype: type = np.float32,
-) -> NDArray[np.int64]:
-    """Index of the nearest ``reference`` row (Euclidean) for every ``query`` row.
-
-    Parameters
-    ----------
-    query : ndarray of shape (q, d), float
-    reference : ndarray of shape (n, d), float
-    method : "kdtree" (scipy cKDTree), "brute" (blocked ‖x‖² − 2xy + ‖y‖²) or "auto" (the
-        tree up to d = 8, where it is faster; brute force beyond, where a k-d tree visits
-        most of its leaves)
-    dtype : working precision of the brute-force distances (float32 by default: 3–5× faster
-        than float64 on 5k × 5k points; only near-ties can resolve differently)
-
-    Returns
-    -------
-    ndarray of shape (q,), int64
-    """
-    x = f64(query, "query", 2)
-    y = f64(reference, "reference", 2)
-    if x.shape[1] != y.shape[1]:
-        raise ValueError(f"query {x.shape} and reference {y.shape} differ in dimension")
-    if method == "auto":
-        method = "kdtree" if x.shape[1] <= 8 else "brute"
-    if method == "kdtree":
-        return cKDTree(y).query(x, k=1)[1].astype(np.int64)
-    if method != "brute":
-        raise ValueError(f"method must be auto, kdtree or brute, got {method!r}")
-    x, y = x.astype(dtype, copy=False), y.astype(dtype, copy=False)
-    ysq = np.einsum("ij,ij->i", y, y)
-    out = np.empty(len(x), dtype=np.int64)
-    for lo in range(0, len(x), _NN_BLOCK):
-        d = x[lo : lo + _NN_BLOCK] @ y.T
-        d *= -2.0
-        d += ysq[None, :]  # ‖x‖² is constant per row and does not change the argmin
-        out[lo : lo + _NN_BLOCK] = np.argmin(d, axis=1)
-    return out
 
 
 def point_map(

@@ -16,15 +16,15 @@ from torch_awft._validation import (
     validate,
 )
 from torch_awft.apps.segmentation._options import ENSEMBLE_CONSTRAINTS
+from torch_awft.spectral.neighbours import squared_distances
 
 __all__ = ["EnsembleGenerator", "KMeansEnsemble", "kmeans"]
 
 
 def _sq_dists(x: NDArray, xx: NDArray, c: NDArray) -> NDArray:
-    """Squared distances ``(N, k)`` between rows of ``x`` and rows of ``c`` (clipped at 0)."""
-    d = xx[:, None] - 2.0 * (x @ c.T) + np.einsum("kd,kd->k", c, c)[None, :]
-    np.maximum(d, 0.0, out=d)
-    return d
+    """Squared distances ``(N, k)`` between rows of ``x`` (squared norms ``xx``) and rows of
+    ``c`` (clipped at 0)."""
+    return squared_distances(x, c, np.einsum("kd,kd->k", c, c), x_sq=xx)
 
 
 def _kmeans_pp(x: NDArray, xx: NDArray, k: int, rng: np.random.Generator) -> NDArray:
