@@ -42,7 +42,8 @@ from torch_awft.eval import (
     symmetric_flip_rate,
     tpr_at_fpr,
 )
-from torch_awft.eval import matching as matching_mod
+from torch_awft.eval.matching import neighbours as neighbours_mod
+from torch_awft.eval.matching import statistics as statistics_mod
 
 try:
     import gdist  # noqa: F401
@@ -191,18 +192,18 @@ def test_cmc_6890_blocked_and_fast(monkeypatch):
     rng = np.random.default_rng(4)
     x, y = rng.standard_normal((n, 16)), rng.standard_normal((n, 16))
     shapes = []
-    real = matching_mod._Screen.block
+    real = neighbours_mod._Screen.block
 
     def spy(self, qb):
         e = real(self, qb)
         shapes.append(e.size)
         return e
 
-    monkeypatch.setattr(matching_mod._Screen, "block", spy)
+    monkeypatch.setattr(neighbours_mod._Screen, "block", spy)
     t0 = time.perf_counter()
     c = cmc(x, y, np.arange(n))
     elapsed = time.perf_counter() - t0
-    assert max(shapes) <= matching_mod._SCREEN_ELEMENTS < n * n
+    assert max(shapes) <= statistics_mod._SCREEN_ELEMENTS < n * n
     assert sum(shapes) == n * n
     assert elapsed < 15.0, f"CMC on 6890² took {elapsed:.1f} s"
     # random descriptors: hit rate at rank k about k / M
@@ -281,11 +282,11 @@ def test_negative_sampling_excludes_truth_and_mirror():
     gt = rng.integers(0, m, 500)
     gs = rng.integers(0, m, 500)
     gs[:50] = gt[:50]  # points on the symmetry plane
-    neg = matching_mod._sample_negatives(rng, m, gt, gs, 200)
+    neg = statistics_mod._sample_negatives(rng, m, gt, gs, 200)
     assert not np.any(neg == gt[:, None]) and not np.any(neg == gs[:, None])
     assert neg.min() >= 0 and neg.max() < m
     assert len(np.unique(neg)) == m  # every other vertex can be drawn
-    neg1 = matching_mod._sample_negatives(rng, m, gt, None, 200)
+    neg1 = statistics_mod._sample_negatives(rng, m, gt, None, 200)
     assert not np.any(neg1 == gt[:, None]) and np.any(neg1 == gs[:, None])
 
 

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from torch_awft.eval import GeodesicSolver, evaluate_methods, match_statistics
-from torch_awft.eval import matching as matching_mod
 from torch_awft.eval.matching import normalize_descriptors, roc_from_distances
+from torch_awft.eval.matching import statistics as statistics_mod
 
 
 def _reference(x, y, gt, gs, q):
@@ -99,8 +99,9 @@ def test_repeated_queries_keep_positive_negative_ties():
 def test_screen_is_used_and_falls_back(monkeypatch):
     """Well-separated descriptors never form a float64 block; near-identical ones do."""
     calls = []
-    real = matching_mod._sq_dists
-    monkeypatch.setattr(matching_mod, "_sq_dists", lambda *a: calls.append(1) or real(*a))
+    real = statistics_mod.squared_distances
+    monkeypatch.setattr(statistics_mod, "squared_distances",
+                        lambda *a, **kw: calls.append(1) or real(*a, **kw))
     cases = {c[0]: c for c in _cases()}
     _, x, y, _ = cases["noisy"]
     match_statistics(x, y, np.arange(len(x)))
@@ -165,7 +166,7 @@ def test_report_same_as_float64_path(humans, tmp_path, monkeypatch):
     desc, pairs, _ = humans
     new = evaluate_methods(desc, pairs, progress=False)
     new.write(tmp_path / "new")
-    monkeypatch.setattr(matching_mod, "_SCREEN_MAX_OPEN", -1)  # every pair in float64 blocks
+    monkeypatch.setattr(statistics_mod, "_SCREEN_MAX_OPEN", -1)  # every pair in float64 blocks
     old = evaluate_methods(desc, pairs, progress=False)
     old.write(tmp_path / "old")
     for f in ("pairs.csv", "summary.csv", "summary.md", "curves.csv"):
@@ -210,7 +211,7 @@ def test_negatives_memo_gives_the_fresh_draw():
     rng = np.random.default_rng(2)
     x, y = rng.standard_normal((200, 5)), rng.standard_normal((150, 5))
     gt, gs = rng.integers(0, 150, 200), rng.integers(0, 150, 200)
-    matching_mod._NEGATIVES_MEMO.clear()
+    statistics_mod._NEGATIVES_MEMO.clear()
     fresh = match_statistics(x, y, gt, gt_sym=gs, n_negatives=20, seed=3)
     again = match_statistics(x * 2, y, gt, gt_sym=gs, n_negatives=20, seed=3)  # from the memo
     np.testing.assert_array_equal(fresh.neg_targets, again.neg_targets)
@@ -219,7 +220,7 @@ def test_negatives_memo_gives_the_fresh_draw():
     assert not np.array_equal(other.neg_targets, fresh.neg_targets)
     shifted = match_statistics(x, y, (gt + 1) % 150, gt_sym=gs, n_negatives=20, seed=3)
     assert not np.array_equal(shifted.neg_targets, fresh.neg_targets)
-    matching_mod._NEGATIVES_MEMO.clear()
+    statistics_mod._NEGATIVES_MEMO.clear()
     np.testing.assert_array_equal(
         match_statistics(x * 2, y, gt, gt_sym=gs, n_negatives=20, seed=3).neg_targets,
         fresh.neg_targets)
