@@ -31,16 +31,8 @@ def match_ranks(
 
     See :func:`match_statistics` for the parameters. Returns ndarray of shape (q,), int64.
     """
-    st = match_statistics(
-        desc_x,
-        desc_y,
-        gt,
-        queries=queries,
-        gt_sym=gt_sym,
-        normalize=normalize,
-        negatives=None,
-        chunk_size=chunk_size,
-    )
+    st = match_statistics(desc_x, desc_y, gt, queries=queries, gt_sym=gt_sym,
+                          normalize=normalize, negatives=None, chunk_size=chunk_size)
     return st.ranks if gt_sym is None else st.ranks_sym
 
 
@@ -81,15 +73,8 @@ def cmc(
     ndarray of shape (max_rank,), float64
         ``cmc[k - 1]`` = CMC(k).
     """
-    r = match_ranks(
-        desc_x,
-        desc_y,
-        gt,
-        queries=queries,
-        gt_sym=gt_sym,
-        normalize=normalize,
-        chunk_size=chunk_size,
-    )
+    r = match_ranks(desc_x, desc_y, gt, queries=queries, gt_sym=gt_sym, normalize=normalize,
+                    chunk_size=chunk_size)
     return cmc_from_ranks(r, max_rank)
 
 
@@ -125,19 +110,8 @@ def roc(
         With ``.auc``, ``.eer``, ``.tpr_at(1e-2)``.
     """
     st = match_statistics(
-        desc_x,
-        desc_y,
-        gt,
-        queries=queries,
-        gt_sym=gt_sym,
-        normalize=normalize,
-        negatives=negatives,
-        n_negatives=n_negatives,
-        seed=seed,
-        exclude_radius=exclude_radius,
-        geodesic=geodesic,
-        normaliser=normaliser,
-        n_bins=n_bins,
-        chunk_size=chunk_size,
+        desc_x, desc_y, gt, queries=queries, gt_sym=gt_sym, normalize=normalize,
+        negatives=negatives, n_negatives=n_negatives, seed=seed, exclude_radius=exclude_radius,
+        geodesic=geodesic, normaliser=normaliser, n_bins=n_bins, chunk_size=chunk_size,
     )
     return st.roc(symmetric=gt_sym is not None)
