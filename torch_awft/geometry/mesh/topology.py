@@ -9,12 +9,15 @@ Layer 2 (numpy / scipy only).
 * :func:`n_components`: connected components of the vertex graph;
 * :func:`half_edges` → :class:`HalfEdges`: half-edges, their undirected edges, the edge-face
   incidence (faces per edge) and the face pairs of interior edges, as validation, the manifold
-  cut and the orientation repair (spec §3) read them.
+  cut and the orientation repair (spec §3) read them;
+* :func:`edge_faces` → :class:`EdgeFaces`: the faces of every edge grouped by edge, as the
+  segmentation metrics (cut vertices, face patches) read them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,9 +25,11 @@ from numpy.typing import NDArray
 from scipy.sparse.csgraph import connected_components
 
 __all__ = [
+    "EdgeFaces",
     "HalfEdges",
     "directed_edges",
     "double_areas",
+    "edge_faces",
     "face_areas",
     "half_edges",
     "n_components",
@@ -143,3 +148,37 @@ def n_components(faces: NDArray[np.int64], n_vertices: int) -> int:
     n_comp, _ = connected_components(adj.tocsr(), directed=False)
     return int(n_comp)
 
+
+
+# --------------------------------------------------------------------------------------------
+# Edge-face incidence grouped by edge (appended by helper "matching": the segmentation
+# metrics' cut vertices and face patches, formerly eval/segmentation._edge_faces)
+# --------------------------------------------------------------------------------------------
+
+
+class EdgeFaces(NamedTuple):
+    """The faces of every undirected edge, grouped by edge (:func:`edge_faces`).
+
+    Edges are sorted by ``(lo, hi)``; the faces of edge e are
+    ``faces_by_edge[starts[e] : starts[e + 1]]``, in face order (a face that repeats a vertex
+    contributes its degenerate edge as well).
+    """
+
+    edges: NDArray[np.int64]  # (E, 2) vertex pairs of every edge (sorted pair)
+    starts: NDArray[np.int64]  # (E,) offset of each edge's face group in `faces_by_edge`
+    inner: NDArray[np.bool_]  # (E,) edge has at least two faces (not a boundary edge)
+    faces_by_edge: NDArray[np.int64]  # (3F,) face ids grouped by edge
+
+
+def edge_faces(faces: NDArray[np.int64], n_vertices: int) -> EdgeFaces:
+    """The :class:`EdgeFaces` of ``faces (F, 3) int64`` on ``n_vertices`` vertices."""
+    tail, head, face_of = directed_edges(faces)
+    lo, hi = np.minimum(tail, head), np.maximum(tail, head)
+    key = lo * n_vertices + hi
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    count = np.diff(np.r_[starts, ks.size])
+    first = order[starts]
+    return EdgeFaces(np.stack([lo[first], hi[first]], axis=1), starts, count >= 2,
+                     face_of[order])
