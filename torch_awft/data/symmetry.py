@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from torch_awft.geometry.mesh.topology import vertex_adjacency
+from torch_awft.spectral.neighbours import nearest_rows
 
 __all__ = [
     "DEFAULT_SCHEDULE",
@@ -110,12 +111,12 @@ def fit_symmetry_plane(
         n = n0 / np.linalg.norm(n0)
         d = float(centre @ n)
         for _ in range(iters):
-            _, s = tree.query(reflect(vq, (n, d)))
+            s = nearest_rows(reflect(vq, (n, d)), tree)
             diff = vq - v[s]
             _, u = np.linalg.eigh(diff.T @ diff)
             n = u[:, -1] if u[:, -1] @ n >= 0 else -u[:, -1]
             d = float(np.mean((0.5 * (vq + v[s])) @ n))
-        dist, _ = tree.query(reflect(vq, (n, d)))
+        _, dist = nearest_rows(reflect(vq, (n, d)), tree, return_distance=True)
         plane = SymmetryPlane(n, d, float(np.median(dist)))
         if best is None or plane.residual < best.residual:
             best = plane
@@ -170,13 +171,12 @@ def reflection_symmetry_map(
         f = np.asarray(faces, dtype=np.int64)
         avg = _averaging_operator(f, v.shape[0])
         for passes in schedule:
-            _, s = tree.query(q)
+            s = nearest_rows(q, tree)
             disp = v[s] - q
             for _ in range(int(passes)):
                 disp = avg @ disp
             q = q + disp
-    _, s = tree.query(q)
-    return s.astype(np.int64)
+    return nearest_rows(q, tree)
 
 
 def consensus_symmetry_map(

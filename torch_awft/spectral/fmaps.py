@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 
 from torch_awft._validation import Interval, Options, Satisfies, register, validate
 from torch_awft.spectral.energy import FmapProblem, FmapWeights, fmap_problem
+from torch_awft.spectral.neighbours import nearest_rows
 from torch_awft.spectral.operators import (
     SpectralShape,
     descriptor_operators,
@@ -64,7 +65,6 @@ from torch_awft.spectral.operators import (
     project,
     spectral_shape,
 )
-from torch_awft.spectral.neighbours import nearest_rows
 from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 from torch_awft.spectral.zoomout import zoomout, zoomout_energy
 

@@ -132,7 +132,8 @@ def nearest_rows(
     Parameters
     ----------
     query : ndarray of shape (q, d), float
-    reference : ndarray of shape (n, d), float
+    reference : ndarray of shape (n, d), float, or a ``scipy.spatial.cKDTree`` built on one
+        (queried as it is: one tree for many calls, as an iterative fit does)
     k : int in [1, n]
         Neighbours per query row (1 by default).
     method : "kdtree" (scipy cKDTree), "brute" (blocked :func:`squared_distances`) or "auto"
@@ -152,17 +153,20 @@ def nearest_rows(
     from the tree, ``dtype`` from brute force).
     """
     x = f64(query, "query", 2)
-    y = f64(reference, "reference", 2)
+    tree = reference if isinstance(reference, cKDTree) else None
+    y = tree.data if tree is not None else f64(reference, "reference", 2)
     if x.shape[1] != y.shape[1]:
         raise ValueError(f"query {x.shape} and reference {y.shape} differ in dimension")
     if not 1 <= k <= len(y):
         raise ValueError(f"k must lie in [1, {len(y)}], got {k}")
     if method == "auto":
-        method = "kdtree" if x.shape[1] <= 8 else "brute"
+        method = "kdtree" if x.shape[1] <= 8 or tree is not None else "brute"
     if method == "kdtree":
-        dist, idx = cKDTree(y).query(x, k=k)
+        dist, idx = (cKDTree(y) if tree is None else tree).query(x, k=k)
         idx = idx.astype(np.int64)
         return (idx, dist) if return_distance else idx
+    if tree is not None:
+        raise ValueError(f"a k-d tree reference is searched with method='kdtree', not {method!r}")
     if method != "brute":
         raise ValueError(f"method must be auto, kdtree or brute, got {method!r}")
     full = return_distance if row_constant is None else row_constant

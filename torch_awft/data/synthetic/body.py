@@ -8,9 +8,9 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from torch_awft.data.synthetic.skeleton import _BI, _MIRROR, BONE_MIRROR, BONES, SubjectParams
+from torch_awft.spectral.neighbours import nearest_rows
 
 __all__ = ["coarse_body"]
 
@@ -238,7 +238,7 @@ def _coarse() -> _Coarse:
     # the mirror permutation, read off the canonical coordinates (exactly symmetric up to
     # rounding by construction) and checked to be an involution that also mirrors the weights
     v, _ = _positions(c, SubjectParams())
-    dist, perm = cKDTree(v).query(v * _MIRROR)
+    perm, dist = nearest_rows(v * _MIRROR, v, method="kdtree", return_distance=True)
     scale = np.ptp(v, axis=0).max()
     if dist.max() > 1e-9 * scale or not np.array_equal(perm[perm], np.arange(n)):
         raise AssertionError("coarse body is not mirror symmetric")
