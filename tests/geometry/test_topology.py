@@ -7,6 +7,7 @@ import numpy as np
 from torch_awft.geometry.mesh.topology import (
     directed_edges,
     double_areas,
+    edge_faces,
     face_areas,
     half_edges,
     n_components,
@@ -61,3 +62,20 @@ def test_half_edges_closed_and_components():
     assert half_edges(flipped, 4).n_duplicated_half_edges == 3
     assert n_components(F, 4) == 1
     assert n_components(np.vstack([F, F + 4]), 8) == 2
+
+
+def test_edge_faces_groups_faces_by_edge():
+    # the tetrahedron: 6 edges, two faces each
+    ef = edge_faces(F, 4)
+    np.testing.assert_array_equal(ef.edges, unique_edges(F))
+    assert ef.inner.all()
+    np.testing.assert_array_equal(ef.starts, np.arange(0, 12, 2))
+    for e, (a, b) in enumerate(ef.edges):
+        have = ef.faces_by_edge[ef.starts[e] : ef.starts[e] + 2]
+        want = [f for f in range(4) if a in F[f] and b in F[f]]
+        np.testing.assert_array_equal(np.sort(have), want)
+    # an open strip of two triangles: one inner edge, four boundary edges
+    strip = np.array([[0, 1, 2], [2, 1, 3]], dtype=np.int64)
+    ef = edge_faces(strip, 4)
+    np.testing.assert_array_equal(ef.edges[ef.inner], [[1, 2]])
+    assert (~ef.inner).sum() == 4

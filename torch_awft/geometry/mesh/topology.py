@@ -160,8 +160,9 @@ class EdgeFaces(NamedTuple):
     """The faces of every undirected edge, grouped by edge (:func:`edge_faces`).
 
     Edges are sorted by ``(lo, hi)``; the faces of edge e are
-    ``faces_by_edge[starts[e] : starts[e + 1]]``, in face order (a face that repeats a vertex
-    contributes its degenerate edge as well).
+    ``faces_by_edge[starts[e] : starts[e + 1]]``, in the order of their half-edges
+    (:func:`directed_edges`; a face that repeats a vertex contributes its degenerate edge as
+    well).
     """
 
     edges: NDArray[np.int64]  # (E, 2) vertex pairs of every edge (sorted pair)
