@@ -408,3 +408,19 @@ def test_run_evaluation_map_pipelines(tmp_path):
     for key in ("mean_error", "flip_rate"):
         assert s2["hks+fmap"][key] == s["hks+fmap"][key]
     assert 0 <= s2["hks+fmap+orient"]["mean_error"] < 1
+
+
+def test_old_normalize_descriptors_name_warns_and_is_the_mass_normalisation():
+    """The L²(M) normalisation was renamed (one name, one meaning); its old path still works."""
+    from torch_awft.eval.matching import normalize_descriptors as column_l2
+
+    rng = np.random.default_rng(0)
+    d, m = rng.random((20, 3)), rng.random(20) + 0.5
+    with pytest.warns(DeprecationWarning, match="mass_normalize_descriptors"):
+        from torch_awft.spectral.fmaps import normalize_descriptors
+    np.testing.assert_array_equal(normalize_descriptors(d, m),
+                                  fmaps.mass_normalize_descriptors(d, m))
+    # the two normalisations differ: weighted by the mass or not
+    assert not np.allclose(fmaps.mass_normalize_descriptors(d, m), column_l2(d))
+    with pytest.raises(AttributeError):
+        fmaps.no_such_name  # noqa: B018

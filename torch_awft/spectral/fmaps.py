@@ -48,6 +48,7 @@ solvers), :mod:`~torch_awft.spectral.pointmaps` (point maps),
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,22 @@ __all__ = [
     "zoomout_energy",
 ]
 
+
+#: Names removed from this module, served with a DeprecationWarning: old name → new name.
+#: ``normalize_descriptors`` (the L²(M) normalisation) was renamed so that the name belongs to
+#: one meaning only, the per-column normalisation of :mod:`torch_awft.eval.matching`.
+_DEPRECATED = {"normalize_descriptors": "mass_normalize_descriptors"}
+
+
+def __getattr__(name: str):  # PEP 562: the old public names keep working, with a warning
+    new = _DEPRECATED.get(name)
+    if new is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn(f"torch_awft.spectral.fmaps.{name} is deprecated: use {new} (same "
+                  f"arguments); torch_awft.eval.matching.normalize_descriptors is the "
+                  f"per-column normalisation of the matching metrics", DeprecationWarning,
+                  stacklevel=2)
+    return globals()[new]
 
 SETTINGS_CONSTRAINTS = {
     "k": [Interval(int, 1, None)],
