@@ -21,7 +21,7 @@ from torch_awft.spectral.neighbours import squared_distances
 __all__ = ["EnsembleGenerator", "KMeansEnsemble", "kmeans"]
 
 
-def _sq_dists(x: NDArray, xx: NDArray, c: NDArray) -> NDArray:
+def _dists_to_centres(x: NDArray, xx: NDArray, c: NDArray) -> NDArray:
     """Squared distances ``(N, k)`` between rows of ``x`` (squared norms ``xx``) and rows of
     ``c`` (clipped at 0)."""
     return squared_distances(x, c, np.einsum("kd,kd->k", c, c), x_sq=xx)
@@ -32,7 +32,7 @@ def _kmeans_pp(x: NDArray, xx: NDArray, k: int, rng: np.random.Generator) -> NDA
     n = x.shape[0]
     idx = np.empty(k, dtype=np.int64)
     idx[0] = rng.integers(n)
-    d2 = _sq_dists(x, xx, x[idx[:1]])[:, 0]
+    d2 = _dists_to_centres(x, xx, x[idx[:1]])[:, 0]
     for j in range(1, k):
         total = d2.sum()
         if total > 0:
@@ -40,7 +40,7 @@ def _kmeans_pp(x: NDArray, xx: NDArray, k: int, rng: np.random.Generator) -> NDA
             idx[j] = min(int(np.searchsorted(c, rng.random() * c[-1], side="right")), n - 1)
         else:  # every point coincides with a centre already
             idx[j] = rng.integers(n)
-        np.minimum(d2, _sq_dists(x, xx, x[idx[j : j + 1]])[:, 0], out=d2)
+        np.minimum(d2, _dists_to_centres(x, xx, x[idx[j : j + 1]])[:, 0], out=d2)
     return x[idx].copy()
 
 
@@ -82,7 +82,7 @@ def kmeans(
     n_iter = 0
     while n_iter < max_iter:
         n_iter += 1
-        d = _sq_dists(x, xx, c)
+        d = _dists_to_centres(x, xx, c)
         new = np.argmin(d, axis=1)
         if np.array_equal(new, labels):
             break
