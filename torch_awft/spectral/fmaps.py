@@ -40,13 +40,15 @@ Modules
 -------
 The code lives by concern in :mod:`~torch_awft.spectral.operators` (per-shape terms and
 :class:`SpectralShape`), :mod:`~torch_awft.spectral.energy` (the energy, its weights and
-solvers), :mod:`~torch_awft.spectral.pointmaps` (point maps and the nearest-neighbour kernel)
-and :mod:`~torch_awft.spectral.zoomout`; this module holds the one-call pipeline
+solvers), :mod:`~torch_awft.spectral.pointmaps` (point maps),
+:mod:`~torch_awft.spectral.neighbours` (the nearest-neighbour kernel) and
+:mod:`~torch_awft.spectral.zoomout`; this module holds the one-call pipeline
 (:class:`FmapSettings`, :func:`match_shapes`) and re-exports the public names of the others.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +56,7 @@ from numpy.typing import NDArray
 
 from torch_awft._validation import Interval, Options, Satisfies, register, validate
 from torch_awft.spectral.energy import FmapProblem, FmapWeights, fmap_problem
+from torch_awft.spectral.neighbours import nearest_rows
 from torch_awft.spectral.operators import (
     SpectralShape,
     descriptor_operators,
@@ -63,7 +66,7 @@ from torch_awft.spectral.operators import (
     project,
     spectral_shape,
 )
-from torch_awft.spectral.pointmaps import fmap_from_point_map, nearest_rows, point_map
+from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 from torch_awft.spectral.zoomout import zoomout, zoomout_energy
 
 __all__ = [
@@ -86,6 +89,22 @@ __all__ = [
     "zoomout_energy",
 ]
 
+
+#: Names removed from this module, served with a DeprecationWarning: old name → new name.
+#: ``normalize_descriptors`` (the L²(M) normalisation) was renamed so that the name belongs to
+#: one meaning only, the per-column normalisation of :mod:`torch_awft.eval.matching`.
+_DEPRECATED = {"normalize_descriptors": "mass_normalize_descriptors"}
+
+
+def __getattr__(name: str):  # PEP 562: the old public names keep working, with a warning
+    new = _DEPRECATED.get(name)
+    if new is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn(f"torch_awft.spectral.fmaps.{name} is deprecated: use {new} (same "
+                  f"arguments); torch_awft.eval.matching.normalize_descriptors is the "
+                  f"per-column normalisation of the matching metrics", DeprecationWarning,
+                  stacklevel=2)
+    return globals()[new]
 
 SETTINGS_CONSTRAINTS = {
     "k": [Interval(int, 1, None)],
