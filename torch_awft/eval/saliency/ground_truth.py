@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft.eval.saliency.metrics import MeshGeodesics
+from torch_awft.spectral.neighbours import nearest_rows
 
 __all__ = [
     "GroundTruth",
@@ -159,10 +160,8 @@ _NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 
 def _snap(xyz: NDArray[np.float64], vertices: NDArray[np.float64]) -> NDArray[np.int64]:
-    from scipy.spatial import cKDTree
-
-    _, idx = cKDTree(vertices).query(xyz)
-    return np.asarray(idx, dtype=np.int64)
+    """The nearest mesh vertex of every annotated point ``(P, 3)`` → ``(P,) int64``."""
+    return nearest_rows(xyz, vertices, method="kdtree")
 
 
 def _ids_from_table(
