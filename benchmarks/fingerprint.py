@@ -43,7 +43,7 @@ def _bases_entries(prefix: str, b) -> dict[str, str]:
             f"{prefix}.evecs": _digest(b.evecs)}
 
 
-def fingerprints(parity: bool) -> dict[str, str]:
+def fingerprints(parity: bool, reference: Path | None = None) -> dict[str, str]:
     import torch_awft
 
     out: dict[str, str] = {}
@@ -67,9 +67,13 @@ def fingerprints(parity: bool) -> dict[str, str]:
         desc, _ = torch_awft.compute_descriptor(human, "paper-awft80")
     out["synthetic.paper-awft80"] = _digest(desc)
     if parity:
-        res = subprocess.run([sys.executable, str(Path(__file__).with_name("parity_report.py"))],
-                             capture_output=True, text=True)
+        if reference is None or not reference.is_dir():
+            raise SystemExit(f"--parity: no reference outputs at {reference} (give --reference)")
+        res = subprocess.run([sys.executable, str(Path(__file__).with_name("parity_report.py")),
+                              "--reference", str(reference)], capture_output=True, text=True)
         table = "\n".join(line for line in res.stdout.splitlines() if line.startswith("|"))
+        if res.returncode or not table:
+            raise SystemExit(f"--parity: the parity report failed:\n{res.stderr[-2000:]}")
         out["parity_report.table"] = hashlib.sha256(table.encode()).hexdigest()
     return out
 
@@ -79,8 +83,12 @@ def main(argv=None) -> int:
     p.add_argument("--against", help="git revision to compare with (run in a temporary worktree)")
     p.add_argument("--parity", action="store_true", help="also fingerprint the parity report")
     p.add_argument("--json", action="store_true", help="print the fingerprints as JSON only")
+    p.add_argument("--reference", type=Path, default=ROOT.parent / "shared" / "reference",
+                   help="the authors' reference outputs for --parity (default: ../shared/reference"
+                        " beside this checkout; passed on to the other revision's run)")
     args = p.parse_args(argv)
-    mine = fingerprints(args.parity)
+    args.reference = args.reference.resolve()
+    mine = fingerprints(args.parity, args.reference)
     if args.json:
         print(json.dumps(mine))
         return 0
@@ -98,7 +106,8 @@ def main(argv=None) -> int:
             script = wt / "benchmarks" / "_fingerprint_probe.py"
             script.write_text(Path(__file__).read_text())
             env = {**os.environ, "PYTHONPATH": str(wt)}
-            cmd = [sys.executable, str(script), "--json"] + (["--parity"] if args.parity else [])
+            cmd = [sys.executable, str(script), "--json", "--reference", str(args.reference)]
+            cmd += ["--parity"] if args.parity else []
             res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=wt)
             if res.returncode:
                 print(res.stderr, file=sys.stderr)
