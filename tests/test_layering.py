@@ -122,6 +122,16 @@ def test_old_import_paths_are_the_new_modules():
         assert importlib.import_module(old) is importlib.import_module(new), old
 
 
+def test_old_flat_modules_are_package_attributes():
+    # a fresh interpreter: `import torch_awft.mesh` then attribute access, as old scripts do
+    olds = [old for old in MOVED if old != "torch_awft.precompute"]
+    code = "\n".join(f"import {old}" for old in olds) + "\n" + "\n".join(
+        f"assert {old} is __import__('sys').modules[{MOVED[old]!r}], {old!r}" for old in olds)
+    code += "\nassert callable(torch_awft.precompute)  # the function, not the module"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
 def test_cli_help_runs():
     res = subprocess.run([sys.executable, "-m", "torch_awft.cli", "--help"],
                          capture_output=True, text=True)

@@ -53,10 +53,16 @@ _LAZY = {
 
 
 def __getattr__(name):  # PEP 562: torch only when the layer is asked for
-    if name in _LAZY:
-        import importlib
+    import importlib
 
+    if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
+    if f"torch_awft.{name}" in _compat.MOVED:
+        # `import torch_awft.mesh; torch_awft.mesh.load_mesh`: the old flat module as an
+        # attribute (the import system does not set it when the alias was pre-registered).
+        # Facade names that are also old module names (`precompute`) are real attributes and
+        # never reach this line.
+        return importlib.import_module(f"torch_awft.{name}")
     raise AttributeError(f"module 'torch_awft' has no attribute {name!r}")
 
 
