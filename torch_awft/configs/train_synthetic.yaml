@@ -46,7 +46,9 @@ val:
   n_pairs: null
   normalize: column_l2
 
-# MEASURED (seed 0, 2-core shared CPU, 1 thread): val CMC@1 of the untrained paper-awft80
-# 0.439 -> 0.580 after 8 epochs (CMC@10 0.743 -> 0.922).  Wall time 39 s with the bases and
-# descriptors cached (about 25 s of it training and validation); the first run also computes
-# the bases of the 16 shapes, about 1-2 minutes more.
+# MEASURED (seed 0, 2-core shared CPU, 1 thread; rechecked 24 Dec, weights bit-identical
+# from fbdbad3 to main): val CMC@1 of the untrained paper-awft80 0.439 -> 0.581 at epoch 6,
+# CMC@10 0.743 -> 0.923. That epoch is best.pt, the checkpoint the demo scores.
+# After epoch 8 (checkpoint.pt) it is 0.581 / 0.921 (0.5806 vs 0.5810 at epoch 6).
+# Wall time 39-44 s with the bases and descriptors cached (35 s inside the trainer at load 5).
+# The first run also computes the bases of the 16 shapes, about 1-2 minutes more.
