@@ -23,14 +23,10 @@ __all__ = ["draw_mesh", "new_figure", "panel_grid", "save_figure", "view_directi
 
 def new_figure(width: float, height: float, dpi: int = 100) -> Any:
     """A ``matplotlib.figure.Figure`` of ``width × height`` inches on an Agg canvas."""
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as exc:  # pragma: no cover - matplotlib is an optional dependency
-        from torch_awft.errors import TorchAWFTError
+    # imported here, not at the top: matplotlib (a required dependency) costs ~0.3 s to import
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-        raise TorchAWFTError("pictures need matplotlib: pip install 'torch_awft[plot]'") \
-            from exc
     fig = Figure(figsize=(width, height), dpi=dpi)
     FigureCanvasAgg(fig)
     return fig

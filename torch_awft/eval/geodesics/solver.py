@@ -84,12 +84,10 @@ def _import_gdist():
 
 
 def _import_pp3d():
-    try:
-        import potpourri3d as pp3d
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "this geodesic method needs potpourri3d: pip install potpourri3d"
-        ) from exc
+    # potpourri3d is a required dependency, imported on first use (it is only needed by the
+    # heat method, and importing it costs time at every CLI start)
+    import potpourri3d as pp3d
+
     return pp3d
 
 
