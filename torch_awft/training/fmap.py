@@ -66,18 +66,11 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 
 from torch_awft.errors import ConfigError
-from torch_awft.training.checkpoints import load_checkpoint, start_or_resume
-from torch_awft.training.common import (
-    atomic_text,
-    atomic_torch,
-    attach_log_file,
-    console_logging,
-    lr_factor,
-    write_metrics,
-)
+from torch_awft.training.checkpoints import load_checkpoint
+from torch_awft.training.common import atomic_torch, console_logging
+from torch_awft.training.distributed import DistContext
 from torch_awft.training.fmap_config import (
     _LOSSES,
     _RESUME_FREE,
@@ -94,12 +87,14 @@ from torch_awft.training.fmap_model import (
     pair_loss,
     validate,
 )
+from torch_awft.training.loop import EpochStats, TrainingTask, run_training
 
-# the loop and the command line are defined here; the other names are re-exported from the
-# modules above, so that ``torch_awft.training.fmap`` stays the trainer's one import path
-__all__ = ["CONSTRAINTS", "DEFAULTS", "FmapTrainResult", "export_model", "load_fmap_config",
-           "main", "make_dataset", "model_code_hash", "pair_loss", "prepare_shapes", "train",
-           "validate"]
+# the task and the command line are defined here (the loop is .loop); the other names are
+# re-exported from the modules above, so that ``torch_awft.training.fmap`` stays the task's one
+# import path
+__all__ = ["CONSTRAINTS", "DEFAULTS", "FmapTask", "FmapTrainResult", "export_model",
+           "load_fmap_config", "main", "make_dataset", "model_code_hash", "pair_loss",
+           "prepare_shapes", "train", "validate"]
 
 log = logging.getLogger("torch_awft.training.fmap")
 
@@ -121,6 +116,128 @@ class FmapTrainResult:
     config: dict[str, Any]
 
 
+class FmapTask(TrainingTask):
+    """The functional-map task of :func:`~torch_awft.training.loop.run_training` (see the
+    module docstring): an :class:`~torch_awft.nn.fmap_net.FmapNet` on ordered shape pairs,
+    best epoch = lowest validation error, one process on the CPU or a CUDA device."""
+
+    log = log
+    load_config = staticmethod(load_fmap_config)
+    resume_free = _RESUME_FREE
+    checkpoint_name = "last.pt"
+    default_out = "train_fmap"
+    score_key = "val_err"
+
+    def __init__(self, cfg: dict[str, Any], out_dir: Path, dist: DistContext, progress: bool,
+                 *, command: str) -> None:
+        super().__init__(cfg, out_dir, dist, progress)
+        self.command = command
+
+    def setup(self) -> None:
+        cfg, progress = self.cfg, self.progress
+        tc = cfg["train"]
+        device = torch.device(cfg["device"])
+        log.info("training fmap net %s (%s, input %s, loss=%s) -> %s", cfg["name"] or "",
+                 cfg["dataset"], cfg["input"], tc["loss"], self.out_dir)
+        t0 = time.perf_counter()
+        ds = make_dataset(cfg, "train")
+        train_idx = _shape_ids(cfg["shapes"]["train"], "shapes.train")
+        val_idx = _shape_ids(cfg["shapes"]["val"], "shapes.val")
+        both = sorted(set(train_idx) & set(val_idx))
+        if both:
+            raise ConfigError(f"shapes.val overlaps shapes.train (first: {both[0]})")
+        shapes = prepare_shapes(ds, train_idx, cfg, progress=progress, desc="train shapes")
+        val_shapes = prepare_shapes(ds, val_idx, cfg, progress=progress, desc="val shapes")
+        if device.type != "cpu":
+            from dataclasses import replace
+
+            for d in (shapes, val_shapes):
+                for i, s in d.items():
+                    d[i] = replace(s, ops=s.ops.to(device), desc=s.desc.to(device))
+        log.info("%d training and %d validation shapes prepared in %.1f s", len(shapes),
+                 len(val_shapes), time.perf_counter() - t0)
+        self.shapes, self.val_shapes = shapes, val_shapes
+        self.pairs = [(i, j) for i in train_idx for j in train_idx if i != j]
+        all_val = [(i, j) for i in val_idx for j in val_idx if i != j]
+        if not self.pairs or not all_val:
+            raise ConfigError("shapes.train and shapes.val need at least two shapes each")
+        vrng = np.random.default_rng(int(cfg["val"]["seed"]))
+        pick = vrng.permutation(len(all_val))[: int(cfg["val"]["n_pairs"])]
+        self.val_pairs = [all_val[p] for p in sorted(pick)]
+
+        seed = int(cfg["seed"])
+        torch.manual_seed(seed)
+        first = next(iter(shapes.values()))
+        self.model = model = build_model(cfg, _in_channels(cfg, first))
+        model.fit_normalization(list(shapes.values()))
+        model.to(device)
+        self.optimizer = torch.optim.AdamW(model.parameters(), lr=float(tc["lr"]),
+                                           weight_decay=float(tc["weight_decay"]))
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed + 1)  # rotations and coupling rows
+        self.rotate = tc["augment_rotation"] if tc["augment_rotation"] is not None \
+            else cfg["input"] == "xyz"
+        self.n_per_epoch = min(len(self.pairs), int(tc["pairs_per_epoch"]))
+        self.budget_seconds = None if tc["max_minutes"] is None \
+            else 60.0 * float(tc["max_minutes"])
+
+    def restore(self, ckpt: Mapping[str, Any], path: Path) -> None:
+        from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
+
+        if ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("kind") != "fmap_net":
+            raise ConfigError(f"{path}: not a functional-map checkpoint of this version")
+        self.model.load_state_dict(ckpt["model_state"])
+        self.optimizer.load_state_dict(ckpt["optimizer_state"])
+        torch.set_rng_state(ckpt["rng"]["torch_global"])
+        self.rng.bit_generator.state = ckpt["rng"]["numpy"]
+        self.gen.set_state(ckpt["rng"]["steps"])
+
+    def baseline(self) -> dict[str, Any]:
+        val = validate(self.model, self.val_shapes, self.val_pairs)
+        log.info("epoch 0 (initialised network): val err %.4f  fmap err %.3f", val["err"],
+                 val["fmap_err"])
+        return {"epoch": 0, "val_err": val["err"], "val_fmap_err": val["fmap_err"], "val": val}
+
+    def train_step(self, pair: tuple[int, int]) -> tuple[float, dict[str, float]]:
+        model, opt, tc = self.model, self.optimizer, self.cfg["train"]
+        i, j = pair
+        loss, part = pair_loss(model, self.shapes[i], self.shapes[j], tc, gen=self.gen,
+                               rotate=self.rotate)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if tc["grad_clip"] is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), float(tc["grad_clip"]))
+        opt.step()
+        return float(loss.detach()), part
+
+    def validate(self) -> dict[str, Any]:
+        return validate(self.model, self.val_shapes, self.val_pairs)
+
+    def epoch_record(self, stats: EpochStats, val: dict[str, Any]) -> dict[str, Any]:
+        return {"epoch": stats.epoch, "step": stats.step, "loss": float(np.mean(stats.losses)),
+                **{f"loss_{k}": float(np.mean(v)) for k, v in stats.parts.items()},
+                "val_err": val["err"], "val_fmap_err": val["fmap_err"], "val": val,
+                "lr": stats.lr, "seconds_train": round(stats.seconds_train, 3),
+                "seconds_per_step": round(stats.seconds_train / max(1, len(stats.losses)), 4),
+                "seconds": round(stats.seconds, 3)}
+
+    def checkpoint_state(self, epoch, step, metrics, best, train_seconds) -> dict[str, Any]:
+        return checkpoint_state(self.cfg, self.model, self.optimizer, self.rng, self.gen,
+                                epoch, step, metrics, best, self.command, train_seconds)
+
+    def log_epoch(self, rec: Mapping[str, Any], best: Mapping[str, Any]) -> None:
+        log.info("epoch %d/%d  loss %.4f  val err %.4f  fmap err %.3f  best %.4f @%d  "
+                 "%.1f s (%.3f s/step)", rec["epoch"], self.cfg["train"]["epochs"],
+                 rec["loss"], rec["val_err"], rec["val_fmap_err"], best["val_err"],
+                 best["epoch"], rec["seconds"], rec["seconds_per_step"])
+
+    def result(self, metrics, best, seconds, train_seconds) -> FmapTrainResult:
+        log.info("done in %.1f s (training loop %.1f s); best %s -> %s", seconds,
+                 train_seconds, best, self.out_dir / "best.pt")
+        return FmapTrainResult(model=self.model.cpu(), out=self.out_dir, metrics=metrics,
+                               best=best, seconds=seconds, config=self.cfg)
+
+
 def train(
     config: str | os.PathLike | Mapping[str, Any] | None = None,
     *,
@@ -131,169 +248,16 @@ def train(
     stop_after: int | None = None,
     command: str | None = None,
 ) -> FmapTrainResult:
-    """Train as configured (see the module docstring).
+    """Train as configured (see the module docstring; the loop is
+    :func:`~torch_awft.training.loop.run_training` with :class:`FmapTask`).
 
     The parameters are those of :func:`torch_awft.training.triplet.train` (``resume``
     continues from ``OUT/last.pt``; a resumed run may also change ``train.max_minutes``), plus
     ``command``, the command line stored in the checkpoints (default ``sys.argv``).
     """
-    t_start = time.perf_counter()
-    cfg, out_dir, ckpt = start_or_resume(
-        config, out=out, resume=resume, overrides=overrides, load_config=load_fmap_config,
-        free=_RESUME_FREE, checkpoint="last.pt", default_out="train_fmap")
-    last_path, best_path = out_dir / "last.pt", out_dir / "best.pt"
-    if resume and ckpt is None:
-        log.info("--resume: no %s yet, starting a new run", last_path)
-    if cfg["threads"] is not None:
-        torch.set_num_threads(int(cfg["threads"]))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    handler = attach_log_file(log, out_dir)
     command = command if command is not None else " ".join(sys.argv)
-    try:
-        return _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start,
-                    command)
-    finally:
-        log.removeHandler(handler)
-        handler.close()
-
-
-def _run(cfg, out_dir, ckpt, last_path, best_path, progress, stop_after, t_start, command):
-    from tqdm import tqdm
-
-    from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
-
-    tc = cfg["train"]
-    device = torch.device(cfg["device"])
-    atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
-    log.info("training fmap net %s (%s, input %s, loss=%s) -> %s", cfg["name"] or "",
-             cfg["dataset"], cfg["input"], tc["loss"], out_dir)
-    t0 = time.perf_counter()
-    ds = make_dataset(cfg, "train")
-    train_idx = _shape_ids(cfg["shapes"]["train"], "shapes.train")
-    val_idx = _shape_ids(cfg["shapes"]["val"], "shapes.val")
-    both = sorted(set(train_idx) & set(val_idx))
-    if both:
-        raise ConfigError(f"shapes.val overlaps shapes.train (first: {both[0]})")
-    shapes = prepare_shapes(ds, train_idx, cfg, progress=progress, desc="train shapes")
-    val_shapes = prepare_shapes(ds, val_idx, cfg, progress=progress, desc="val shapes")
-    if device.type != "cpu":
-        from dataclasses import replace
-
-        for d in (shapes, val_shapes):
-            for i, s in d.items():
-                d[i] = replace(s, ops=s.ops.to(device), desc=s.desc.to(device))
-    log.info("%d training and %d validation shapes prepared in %.1f s", len(shapes),
-             len(val_shapes), time.perf_counter() - t0)
-    train_pairs = [(i, j) for i in train_idx for j in train_idx if i != j]
-    all_val = [(i, j) for i in val_idx for j in val_idx if i != j]
-    if not train_pairs or not all_val:
-        raise ConfigError("shapes.train and shapes.val need at least two shapes each")
-    vrng = np.random.default_rng(int(cfg["val"]["seed"]))
-    pick = vrng.permutation(len(all_val))[: int(cfg["val"]["n_pairs"])]
-    val_pairs = [all_val[p] for p in sorted(pick)]
-
-    seed = int(cfg["seed"])
-    torch.manual_seed(seed)
-    first = next(iter(shapes.values()))
-    model = build_model(cfg, _in_channels(cfg, first))
-    model.fit_normalization(list(shapes.values()))
-    model.to(device)
-    opt = torch.optim.AdamW(model.parameters(), lr=float(tc["lr"]),
-                            weight_decay=float(tc["weight_decay"]))
-    rng = np.random.default_rng(seed)
-    gen = torch.Generator().manual_seed(seed + 1)  # rotations and coupling rows
-    rotate = tc["augment_rotation"] if tc["augment_rotation"] is not None \
-        else cfg["input"] == "xyz"
-    n_per_epoch = min(len(train_pairs), int(tc["pairs_per_epoch"]))
-    total_steps = int(tc["epochs"]) * n_per_epoch
-    metrics: list[dict[str, Any]] = []
-    best: dict[str, Any] | None = None
-    epoch = step = 0
-    train_seconds = 0.0
-    if ckpt is not None:
-        if ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("kind") != "fmap_net":
-            raise ConfigError(f"{last_path}: not a functional-map checkpoint of this version")
-        model.load_state_dict(ckpt["model_state"])
-        opt.load_state_dict(ckpt["optimizer_state"])
-        torch.set_rng_state(ckpt["rng"]["torch_global"])
-        rng.bit_generator.state = ckpt["rng"]["numpy"]
-        gen.set_state(ckpt["rng"]["steps"])
-        epoch, step = int(ckpt["epoch"]), int(ckpt["step"])
-        metrics, best = list(ckpt["metrics"]), ckpt["best"]
-        train_seconds = float(ckpt.get("train_seconds", 0.0))
-        log.info("resumed from %s at epoch %d (step %d)", last_path, epoch, step)
-    if not metrics:
-        val = validate(model, val_shapes, val_pairs)
-        metrics.append({"epoch": 0, "val_err": val["err"], "val_fmap_err": val["fmap_err"],
-                        "val": val})
-        log.info("epoch 0 (initialised network): val err %.4f  fmap err %.3f", val["err"],
-                 val["fmap_err"])
-    write_metrics(out_dir, metrics)
-
-    budget = None if tc["max_minutes"] is None else 60.0 * float(tc["max_minutes"])
-    model.train()
-    out_of_time = False
-    while epoch < int(tc["epochs"]) and not out_of_time:
-        epoch += 1
-        t_ep = time.perf_counter()
-        order = rng.permutation(len(train_pairs))[:n_per_epoch]
-        losses: list[float] = []
-        parts: dict[str, list[float]] = {}
-        bar = tqdm(order, desc=f"epoch {epoch}/{tc['epochs']}", unit="pair",
-                   disable=not progress, file=sys.stderr, leave=False)
-        for p in bar:
-            f = lr_factor(tc, step, total_steps)
-            for g in opt.param_groups:
-                g["lr"] = float(tc["lr"]) * f
-            i, j = train_pairs[p]
-            loss, part = pair_loss(model, shapes[i], shapes[j], tc, gen=gen, rotate=rotate)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if tc["grad_clip"] is not None:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), float(tc["grad_clip"]))
-            opt.step()
-            step += 1
-            losses.append(float(loss.detach()))
-            for key, v in part.items():
-                parts.setdefault(key, []).append(v)
-            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
-            if budget is not None and train_seconds + time.perf_counter() - t_ep > budget:
-                out_of_time = True
-                break
-        bar.close()
-        t_train = time.perf_counter() - t_ep
-        train_seconds += t_train
-        val = validate(model, val_shapes, val_pairs)
-        rec = {"epoch": epoch, "step": step, "loss": float(np.mean(losses)),
-               **{f"loss_{k}": float(np.mean(v)) for k, v in parts.items()},
-               "val_err": val["err"], "val_fmap_err": val["fmap_err"], "val": val,
-               "lr": float(opt.param_groups[0]["lr"]), "seconds_train": round(t_train, 3),
-               "seconds_per_step": round(t_train / max(1, len(losses)), 4),
-               "seconds": round(time.perf_counter() - t_ep, 3)}
-        metrics.append(rec)
-        improved = best is None or val["err"] < best["val_err"]
-        if improved:
-            best = {"epoch": epoch, "val_err": val["err"]}
-        state = checkpoint_state(cfg, model, opt, rng, gen, epoch, step, metrics, best, command,
-                            train_seconds)
-        atomic_torch(last_path, state)
-        if improved:
-            atomic_torch(best_path, state)
-        write_metrics(out_dir, metrics)
-        log.info("epoch %d/%d  loss %.4f  val err %.4f  fmap err %.3f  best %.4f @%d  "
-                 "%.1f s (%.3f s/step)", epoch, tc["epochs"], rec["loss"], val["err"],
-                 val["fmap_err"], best["val_err"], best["epoch"], rec["seconds"],
-                 rec["seconds_per_step"])
-        if out_of_time:
-            log.info("train.max_minutes (%.1f) reached after step %d", tc["max_minutes"], step)
-        if stop_after is not None and epoch >= stop_after and epoch < int(tc["epochs"]):
-            log.info("stopping after epoch %d as asked (resume with --resume)", epoch)
-            break
-    seconds = time.perf_counter() - t_start
-    log.info("done in %.1f s (training loop %.1f s); best %s -> %s", seconds, train_seconds,
-             best, best_path)
-    return FmapTrainResult(model=model.cpu(), out=out_dir, metrics=metrics, best=best,
-                           seconds=seconds, config=cfg)
+    return run_training(FmapTask, config, out=out, resume=resume, overrides=overrides,
+                        progress=progress, stop_after=stop_after, command=command)
 
 
 def export_model(checkpoint: str | os.PathLike, dest: str | os.PathLike, *,

@@ -97,33 +97,19 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 
 from torch_awft.errors import ConfigError
-from torch_awft.training.checkpoints import (
-    check_format,
-    load_checkpoint,
-    restore_rng,
-    start_or_resume,
-    write_checkpoints,
-)
-from torch_awft.training.common import (
-    atomic_text,
-    attach_log_file,
-    console_logging,
-    lr_factor,
-    write_metrics,
-)
+from torch_awft.training.checkpoints import check_format, load_checkpoint, restore_rng
+from torch_awft.training.common import console_logging
 from torch_awft.training.distributed import (
     SINGLE_PROCESS,
     DistContext,
-    backend_name,
     dist_from_env,
     embed_rows_sharded,
     init_distributed,
-    pin_threads,
     wrap_ddp,
 )
+from torch_awft.training.loop import EpochStats, TrainingTask, run_training
 from torch_awft.training.triplet_config import (
     _MODELS,
     _RESUME_FREE,
@@ -152,11 +138,13 @@ from torch_awft.training.triplet_validation import (
     validate_sharded,
 )
 
-# the loop and the command line are defined here; the other names are re-exported from the
-# modules above, so that ``torch_awft.training.triplet`` stays the trainer's one import path
+# the task, its step and the command line are defined here (the loop is .loop); the other
+# names are re-exported from the modules above, so that ``torch_awft.training.triplet`` stays
+# the task's one import path
 __all__ = [
-    "DEFAULTS", "DistContext", "ShapeData", "TrainResult", "dist_from_env", "init_distributed",
-    "load_checkpoint", "load_training_config", "main", "train", "train_step", "wrap_ddp",
+    "DEFAULTS", "DistContext", "ShapeData", "TrainResult", "TripletTask", "dist_from_env",
+    "init_distributed", "load_checkpoint", "load_training_config", "main", "train", "train_step",
+    "wrap_ddp",
 ]
 
 log = logging.getLogger("torch_awft.training")
@@ -179,6 +167,147 @@ class TrainResult:
         return head_of(self.model)
 
 
+class TripletTask(TrainingTask):
+    """The triplet-head task of :func:`~torch_awft.training.loop.run_training` (see the module
+    docstring): a descriptor head (or AWFT window + head) on pairs with known correspondence,
+    best epoch = highest validation CMC@1, DDP under ``torchrun``."""
+
+    log = log
+    load_config = staticmethod(load_training_config)
+    resume_free = _RESUME_FREE
+    checkpoint_name = "checkpoint.pt"
+    default_out = "train"
+    config_leaves = ("hard",)
+    distributed = True
+    score_key = "val_cmc1"
+    higher_is_better = True
+
+    @classmethod
+    def check(cls, cfg: Mapping[str, Any], dist: DistContext) -> None:
+        if dist.enabled and int(cfg["train"]["triplets_per_pair"]) < dist.world_size:
+            raise ConfigError(f"train.triplets_per_pair ({cfg['train']['triplets_per_pair']}) "
+                              f"must be at least the number of ranks ({dist.world_size})")
+
+    def setup(self) -> None:
+        cfg, dist, progress = self.cfg, self.dist, self.progress
+        tc, vc = cfg["train"], cfg["val"]
+        log.info("training %s (%s, model=%s) -> %s", cfg["name"] or "", cfg["dataset"],
+                 cfg["model"], self.out_dir)
+        log.info("bases cache: %s", cfg["cache"] or "none")
+        t0 = time.perf_counter()
+        train_ds, val_ds = make_datasets(cfg)
+        self.pairs = index_pairs(train_ds, tc["pairs"])
+        self.val_pairs = index_pairs(val_ds, vc["pairs"], vc["n_pairs"])
+        train_idx = sorted({i for p in self.pairs for i in p})
+        val_idx = sorted({i for p in self.val_pairs for i in p})
+        check_disjoint(cfg, train_ds, train_idx, val_ds, val_idx)
+        # with a cache, rank 0 fills it first and the other ranks then read it (no duplicate
+        # eigensolves); without one every rank computes its own copy
+        rank0_first = dist.enabled and cfg["cache"] is not None
+        if rank0_first and not dist.is_main:
+            dist.barrier()
+        self.shapes = prepare_shapes(train_ds, train_idx, cfg, geodesics=True,
+                                     progress=progress, desc="train shapes")
+        self.val_shapes = prepare_shapes(val_ds, val_idx, cfg, geodesics=False,
+                                         progress=progress, desc="val shapes")
+        if rank0_first and dist.is_main:
+            dist.barrier()
+        log.info("%d training shapes (%d pairs), %d validation pairs over %d shapes; "
+                 "descriptors in %.1f s", len(self.shapes), len(self.pairs),
+                 len(self.val_pairs), len(self.val_shapes), time.perf_counter() - t0)
+
+        seed = int(cfg["seed"])
+        torch.manual_seed(seed)
+        in_channels = next(iter(self.shapes.values())).desc.shape[1]
+        self.model = model = build_model(cfg, in_channels)
+        head = head_of(model)
+        head.fit_normalization([s.desc for s in self.shapes.values()])
+        groups = [{"params": list(head.parameters()), "lr": float(tc["lr"]),
+                   "weight_decay": float(tc["weight_decay"])}]
+        if hasattr(model, "layer"):
+            groups.append({"params": list(model.layer.parameters()),
+                           "lr": float(cfg["window"]["lr"]), "weight_decay": 0.0})
+        for g in groups:
+            g["base_lr"] = g["lr"]  # kept in the optimiser state (checkpoint format 1)
+        self.optimizer = torch.optim.AdamW(groups)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.n_per_epoch = min(len(self.pairs), tc["pairs_per_epoch"] or len(self.pairs))
+        self.steps_per_pair = int(tc["steps_per_pair"])
+        self.net = model
+
+    def restore(self, ckpt: Mapping[str, Any], path: Path) -> None:
+        check_format(ckpt, path, CHECKPOINT_FORMAT)
+        head_of(self.model).load_state_dict(ckpt["head_state"])
+        if hasattr(self.model, "layer"):
+            self.model.layer.load_state_dict(ckpt["layer_state"])
+        self.optimizer.load_state_dict(ckpt["optimizer_state"])
+        restore_rng(ckpt["rng"], self.rng, self.gen)
+
+    def wrap(self) -> None:
+        # DDP after the checkpoint is loaded: its constructor broadcasts rank 0's (equal) state
+        self.net = wrap_ddp(self.model, self.dist)
+
+    def baseline(self) -> dict[str, Any]:
+        cfg = self.cfg
+        base = validate_sharded(descriptor_embeddings, self.val_shapes, self.val_pairs,
+                                cfg["val"], self.dist)
+        log.info("baseline (untrained %s): val CMC@1 %.4f  CMC@10 %.4f  sym CMC@1 %s",
+                 cfg["preset"], base["cmc1"], base["cmc10"], _fmt(base.get("cmc1_sym")))
+        return {"epoch": 0, "model": f"untrained {cfg['preset']}", "val_cmc1": base["cmc1"],
+                "val": base}
+
+    def begin_epoch(self, epoch: int) -> None:
+        tc = self.cfg["train"]
+        self.use_hard = bool(tc["hard"]) and epoch >= int(tc["hard_start_epoch"])
+        self.mine = self.use_hard and tc["hard"].get("descriptor", 0) > 0
+
+    def train_step(self, pair: tuple[int, int]) -> tuple[float, dict[str, float]]:
+        x, y = self.shapes[pair[0]], self.shapes[pair[1]]
+        loss, active = train_step(self.model, self.optimizer, x, y, self.cfg["train"],
+                                  self.gen, self.use_hard, self.mine, net=self.net,
+                                  dist=self.dist)
+        return loss, {"active": active}
+
+    def validate(self) -> dict[str, Any]:
+        return validate_sharded(functools.partial(model_embeddings, self.model),
+                                self.val_shapes, self.val_pairs, self.cfg["val"], self.dist)
+
+    def epoch_record(self, stats: EpochStats, val: dict[str, Any]) -> dict[str, Any]:
+        rec: dict[str, Any] = {
+            "epoch": stats.epoch, "step": stats.step, "loss": float(np.mean(stats.losses)),
+            "active": float(np.mean(stats.parts["active"])), "val_cmc1": val["cmc1"],
+            "val": val, "lr": stats.lr, "hard": self.use_hard,
+            "seconds_train": round(stats.seconds_train, 3),
+            "seconds": round(stats.seconds, 3),
+        }
+        if hasattr(self.model, "layer"):
+            rec["taus"] = [float(t) for t in self.model.layer.taus.detach().tolist()]
+        return rec
+
+    def checkpoint_state(self, epoch, step, metrics, best, train_seconds) -> dict[str, Any]:
+        return checkpoint_state(self.cfg, self.model, self.optimizer, self.gen, self.rng,
+                                epoch, step, metrics, best)
+
+    def log_epoch(self, rec: Mapping[str, Any], best: Mapping[str, Any]) -> None:
+        val = rec["val"]
+        log.info("epoch %d/%d  loss %.4f  active %.3f  val CMC@1 %.4f  CMC@10 %.4f  "
+                 "sym CMC@1 %s  best %.4f @%d  %.1f s%s", rec["epoch"],
+                 self.cfg["train"]["epochs"], rec["loss"], rec["active"], val["cmc1"],
+                 val["cmc10"], _fmt(val.get("cmc1_sym")), best["val_cmc1"], best["epoch"],
+                 rec["seconds"], f"  taus {rec['taus']}" if "taus" in rec else "")
+
+    def result(self, metrics, best, seconds, train_seconds) -> TrainResult:
+        baseline = metrics[0].get("val", {})
+        if best is not None:
+            log.info("done in %.1f s: val CMC@1 %.4f (untrained %s) -> %.4f (best, epoch %d);"
+                     " best checkpoint %s", seconds, baseline.get("cmc1", float("nan")),
+                     self.cfg["preset"], best["val_cmc1"], best["epoch"],
+                     self.out_dir / "best.pt")
+        return TrainResult(model=self.model, out=self.out_dir, metrics=metrics,
+                           baseline=baseline, best=best, seconds=seconds, config=self.cfg)
+
+
 def train(
     config: str | os.PathLike | Mapping[str, Any] | None = None,
     *,
@@ -188,7 +317,8 @@ def train(
     progress: bool = True,
     stop_after: int | None = None,
 ) -> TrainResult:
-    """Train as configured; see the module docstring.
+    """Train as configured; see the module docstring (the loop is
+    :func:`~torch_awft.training.loop.run_training` with :class:`TripletTask`).
 
     Parameters
     ----------
@@ -199,195 +329,8 @@ def train(
     progress : tqdm bars on stderr
     stop_after : stop after this epoch (an interruption, for tests); resume later
     """
-    t_start = time.perf_counter()
-    cfg, out_dir, ckpt = start_or_resume(
-        config, out=out, resume=resume, overrides=overrides, load_config=load_training_config,
-        free=_RESUME_FREE, checkpoint="checkpoint.pt", default_out="train", leaves=("hard",))
-    ckpt_path, best_path = out_dir / "checkpoint.pt", out_dir / "best.pt"
-    if resume and ckpt is None and dist_from_env().is_main:
-        log.info("--resume: no %s yet, starting a new run", ckpt_path)
-
-    dist = dist_from_env()
-    if dist.enabled and int(cfg["train"]["triplets_per_pair"]) < dist.world_size:
-        raise ConfigError(f"train.triplets_per_pair ({cfg['train']['triplets_per_pair']}) must "
-                          f"be at least the number of ranks ({dist.world_size})")
-    created = init_distributed(dist)
-    limiter = handler = None
-    level = log.level
-    try:
-        if dist.enabled:
-            limiter = pin_threads(dist, cfg["threads"])
-        elif cfg["threads"] is not None:
-            torch.set_num_threads(int(cfg["threads"]))
-        if dist.is_main:
-            out_dir.mkdir(parents=True, exist_ok=True)
-            handler = attach_log_file(log, out_dir)
-            if dist.enabled:
-                log.info("distributed: %d ranks (%s), %d torch threads each", dist.world_size,
-                         backend_name(), torch.get_num_threads())
-        else:  # rank 0 alone logs (and writes, and shows progress)
-            log.setLevel(logging.WARNING)
-        return _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start,
-                    dist)
-    finally:
-        if handler is not None:
-            log.removeHandler(handler)
-            handler.close()
-        if not dist.is_main:
-            log.setLevel(level)
-        if limiter is not None:
-            limiter.restore_original_limits()
-        if created:
-            from torch import distributed as torch_dist
-
-            torch_dist.destroy_process_group()
-
-
-def _run(cfg, out_dir, ckpt, ckpt_path, best_path, progress, stop_after, t_start,
-         dist: DistContext = SINGLE_PROCESS) -> TrainResult:
-    from tqdm import tqdm
-
-    tc, vc = cfg["train"], cfg["val"]
-    main = dist.is_main
-    progress = progress and main
-    if main:
-        atomic_text(out_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
-    log.info("training %s (%s, model=%s) -> %s", cfg["name"] or "", cfg["dataset"],
-             cfg["model"], out_dir)
-    log.info("bases cache: %s", cfg["cache"] or "none")
-
-    # -- data -----------------------------------------------------------------------------
-    t0 = time.perf_counter()
-    train_ds, val_ds = make_datasets(cfg)
-    train_pairs = index_pairs(train_ds, tc["pairs"])
-    val_pairs = index_pairs(val_ds, vc["pairs"], vc["n_pairs"])
-    train_idx = sorted({i for p in train_pairs for i in p})
-    val_idx = sorted({i for p in val_pairs for i in p})
-    check_disjoint(cfg, train_ds, train_idx, val_ds, val_idx)
-    # with a cache, rank 0 fills it first and the other ranks then read it (no duplicate
-    # eigensolves); without one every rank computes its own copy
-    rank0_first = dist.enabled and cfg["cache"] is not None
-    if rank0_first and not main:
-        dist.barrier()
-    shapes = prepare_shapes(train_ds, train_idx, cfg, geodesics=True, progress=progress,
-                            desc="train shapes")
-    val_shapes = prepare_shapes(val_ds, val_idx, cfg, geodesics=False, progress=progress,
-                                desc="val shapes")
-    if rank0_first and main:
-        dist.barrier()
-    t_data = time.perf_counter() - t0
-    log.info("%d training shapes (%d pairs), %d validation pairs over %d shapes; "
-             "descriptors in %.1f s", len(shapes), len(train_pairs), len(val_pairs),
-             len(val_shapes), t_data)
-
-    # -- model, optimiser, generators -------------------------------------------------------
-    seed = int(cfg["seed"])
-    torch.manual_seed(seed)
-    in_channels = next(iter(shapes.values())).desc.shape[1]
-    model = build_model(cfg, in_channels)
-    head = head_of(model)
-    head.fit_normalization([s.desc for s in shapes.values()])
-    groups = [{"params": list(head.parameters()), "lr": float(tc["lr"]),
-               "weight_decay": float(tc["weight_decay"])}]
-    if hasattr(model, "layer"):
-        groups.append({"params": list(model.layer.parameters()),
-                       "lr": float(cfg["window"]["lr"]), "weight_decay": 0.0})
-    for g in groups:
-        g["base_lr"] = g["lr"]
-    opt = torch.optim.AdamW(groups)
-    gen = torch.Generator().manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    n_per_epoch = min(len(train_pairs), tc["pairs_per_epoch"] or len(train_pairs))
-    total_steps = int(tc["epochs"]) * n_per_epoch * int(tc["steps_per_pair"])
-
-    metrics: list[dict[str, Any]] = []
-    best: dict[str, Any] | None = None
-    epoch, step = 0, 0
-    if ckpt is not None:
-        check_format(ckpt, ckpt_path, CHECKPOINT_FORMAT)
-        head.load_state_dict(ckpt["head_state"])
-        if hasattr(model, "layer"):
-            model.layer.load_state_dict(ckpt["layer_state"])
-        opt.load_state_dict(ckpt["optimizer_state"])
-        restore_rng(ckpt["rng"], rng, gen)
-        epoch, step = int(ckpt["epoch"]), int(ckpt["step"])
-        metrics, best = list(ckpt["metrics"]), ckpt["best"]
-        log.info("resumed from %s at epoch %d (step %d)", ckpt_path, epoch, step)
-        if main:
-            write_metrics(out_dir, metrics)
-    # DDP after the checkpoint is loaded: its constructor broadcasts rank 0's (equal) state
-    net = wrap_ddp(model, dist)
-    baseline = metrics[0].get("val", {}) if metrics else {}
-    if not metrics:
-        baseline = validate_sharded(descriptor_embeddings, val_shapes, val_pairs, vc, dist)
-        metrics.append({"epoch": 0, "model": f"untrained {cfg['preset']}",
-                        "val_cmc1": baseline["cmc1"], "val": baseline})
-        if main:
-            write_metrics(out_dir, metrics)
-        log.info("baseline (untrained %s): val CMC@1 %.4f  CMC@10 %.4f  sym CMC@1 %s",
-                 cfg["preset"], baseline["cmc1"], baseline["cmc10"],
-                 _fmt(baseline.get("cmc1_sym")))
-
-    # -- epochs -----------------------------------------------------------------------------
-    model.train()
-    while epoch < int(tc["epochs"]):
-        epoch += 1
-        t_ep = time.perf_counter()
-        order = rng.permutation(len(train_pairs))[:n_per_epoch]
-        use_hard = bool(tc["hard"]) and epoch >= int(tc["hard_start_epoch"])
-        mine = use_hard and tc["hard"].get("descriptor", 0) > 0
-        losses, actives = [], []
-        bar = tqdm(order, desc=f"epoch {epoch}/{tc['epochs']}", unit="pair",
-                   disable=not progress, file=sys.stderr, leave=False)
-        for k in bar:
-            x, y = shapes[train_pairs[k][0]], shapes[train_pairs[k][1]]
-            for _ in range(int(tc["steps_per_pair"])):
-                f = lr_factor(tc, step, total_steps)
-                for g in opt.param_groups:
-                    g["lr"] = g["base_lr"] * f
-                loss, active = train_step(model, opt, x, y, tc, gen, use_hard, mine,
-                                          net=net, dist=dist)
-                losses.append(loss)
-                actives.append(active)
-                step += 1
-            bar.set_postfix(loss=f"{np.mean(losses[-20:]):.4f}")
-        bar.close()
-        t_train = time.perf_counter() - t_ep
-        val = validate_sharded(functools.partial(model_embeddings, model), val_shapes,
-                               val_pairs, vc, dist)
-        rec: dict[str, Any] = {
-            "epoch": epoch, "step": step, "loss": float(np.mean(losses)),
-            "active": float(np.mean(actives)), "val_cmc1": val["cmc1"], "val": val,
-            "lr": float(opt.param_groups[0]["lr"]), "hard": use_hard,
-            "seconds_train": round(t_train, 3),
-            "seconds": round(time.perf_counter() - t_ep, 3),
-        }
-        if hasattr(model, "layer"):
-            rec["taus"] = [float(t) for t in model.layer.taus.detach().tolist()]
-        metrics.append(rec)
-        improved = best is None or val["cmc1"] > best["val_cmc1"]
-        if improved:
-            best = {"epoch": epoch, "val_cmc1": val["cmc1"]}
-        if main:  # every rank holds the same state (weights, optimiser, generators)
-            state = checkpoint_state(cfg, model, opt, gen, rng, epoch, step, metrics, best)
-            write_checkpoints(state, ckpt_path, best_path if improved else None)
-            write_metrics(out_dir, metrics)
-        log.info("epoch %d/%d  loss %.4f  active %.3f  val CMC@1 %.4f  CMC@10 %.4f  "
-                 "sym CMC@1 %s  best %.4f @%d  %.1f s%s", epoch, tc["epochs"], rec["loss"],
-                 rec["active"], val["cmc1"], val["cmc10"], _fmt(val.get("cmc1_sym")),
-                 best["val_cmc1"], best["epoch"], rec["seconds"],
-                 f"  taus {rec['taus']}" if "taus" in rec else "")
-        if stop_after is not None and epoch >= stop_after and epoch < int(tc["epochs"]):
-            log.info("stopping after epoch %d as asked (resume with --resume)", epoch)
-            break
-    dist.barrier()  # no rank leaves (and tears the group down) before rank 0 has written
-    seconds = time.perf_counter() - t_start
-    if best is not None:
-        log.info("done in %.1f s: val CMC@1 %.4f (untrained %s) -> %.4f (best, epoch %d); "
-                 "best checkpoint %s", seconds, baseline.get("cmc1", float("nan")),
-                 cfg["preset"], best["val_cmc1"], best["epoch"], best_path)
-    return TrainResult(model=model, out=out_dir, metrics=metrics, baseline=baseline, best=best,
-                       seconds=seconds, config=cfg)
+    return run_training(TripletTask, config, out=out, resume=resume, overrides=overrides,
+                        progress=progress, stop_after=stop_after)
 
 
 def _fmt(x: float | None) -> str:
