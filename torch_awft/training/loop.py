@@ -16,7 +16,6 @@ validation, the records and the checkpoint dictionary.
 from __future__ import annotations
 
 import logging
-import os
 import sys
 import time
 from collections.abc import Callable, Collection, Mapping
@@ -141,28 +140,15 @@ class TrainingTask:
         raise NotImplementedError
 
 
-def run_training(
-    task_cls: type[TrainingTask],
-    config: str | os.PathLike | Mapping[str, Any] | None = None,
-    *,
-    out: str | os.PathLike | None = None,
-    resume: bool = False,
-    overrides: Mapping[str, Any] | None = None,
-    progress: bool = True,
-    stop_after: int | None = None,
-    **options: Any,
-) -> Any:
+def run_training(task_cls: type[TrainingTask], config: Any, *, out: Any, resume: bool,
+                 overrides: Mapping[str, Any] | None, progress: bool, stop_after: int | None,
+                 **options: Any) -> Any:
     """Train ``task_cls`` as configured; returns its :meth:`~TrainingTask.result`.
 
-    Parameters
-    ----------
-    config : YAML path or mapping (None: the defaults; with ``resume``, the checkpoint's)
-    out : output folder (overrides ``config["out"]``)
-    resume : continue from ``OUT/<task_cls.checkpoint_name>`` when it exists (else afresh)
-    overrides : dotted keys, e.g. ``{"train.epochs": 3, "seed": 1, "data_root": ...}``
-    progress : tqdm bars on stderr (rank 0 only)
-    stop_after : stop after this epoch (an interruption, for tests); resume later
-    options : passed to the task's constructor
+    The parameters are those of the tasks' ``train`` functions
+    (:func:`torch_awft.training.triplet.train`): ``resume`` continues from
+    ``OUT/<task_cls.checkpoint_name>`` when it exists, ``progress`` shows bars on rank 0
+    only; ``options`` go to the task's constructor.
 
     Raises
     ------
