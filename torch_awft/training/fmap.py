@@ -47,8 +47,9 @@ writes the small shipped form (float32 weights, config, code hash, command; no o
 Evaluate checkpoints with ``torch-awft evaluate --pipeline learned-fmap:CKPT``.
 
 The configuration is :mod:`.fmap_config`, the data :mod:`.fmap_data`, the model, loss,
-validation and checkpoint state :mod:`.fmap_model`; this module holds the loop and the command
-line and is the one import path of the trainer's public names.
+validation and checkpoint state :mod:`.fmap_model`; this module holds the task
+(:class:`FmapTask`, a plug-in of the one loop :func:`~torch_awft.training.loop.run_training`)
+and the command line and is the one import path of the trainer's public names.
 """
 
 
