@@ -17,7 +17,11 @@ import numpy as np
 import pytest
 
 from torch_awft.eval import GeodesicSolver, evaluate_methods, match_statistics
-from torch_awft.eval.matching import normalize_descriptors, roc_from_distances
+from torch_awft.eval.matching import (
+    normalize_descriptors,
+    roc_from_distances,
+    roc_from_positive_counts,
+)
 from torch_awft.eval.matching import statistics as statistics_mod
 
 
@@ -69,8 +73,13 @@ def test_screen_matches_float64_reference(case):
     np.testing.assert_array_equal(st.ranks_mirror, rs)
     rows = np.arange(len(q))
     np.testing.assert_allclose(st.d_pos, np.sqrt(d[rows, gt]), rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(st.d_neg, np.sqrt(d[rows[:, None], st.neg_targets]),
-                               rtol=1e-9, atol=1e-12)
+    ref_neg = np.sqrt(d[rows[:, None], st.neg_targets])
+    np.testing.assert_allclose(st.d_neg, ref_neg, rtol=1e-9, atol=1e-12)
+    _assert_same_polyline(st.roc(), roc_from_distances(st.d_pos, ref_neg.ravel()))
+    distinct = gs != gt
+    _assert_same_polyline(st.roc(symmetric=True), roc_from_distances(
+        np.concatenate([st.d_pos, st.d_pos_mirror[distinct]]),
+        np.sqrt(d[rows[:, None], st.neg_targets_sym]).ravel()))
 
 
 def test_repeated_queries_keep_positive_negative_ties():
@@ -90,10 +99,50 @@ def test_repeated_queries_keep_positive_negative_ties():
     # the reference ties, and the screened path reproduces them
     assert np.isin(ref_pos, ref_neg).sum() > 100
     np.testing.assert_array_equal(np.isin(st.d_pos, st.d_neg), np.isin(ref_pos, ref_neg))
-    a, b = st.roc(), roc_from_distances(ref_pos, ref_neg.ravel())
-    assert a.auc == b.auc and a.eer == b.eer
-    np.testing.assert_array_equal(a.tpr, b.tpr)
-    np.testing.assert_array_equal(a.fpr, b.fpr)
+    for a, b in ((st.roc(), roc_from_distances(ref_pos, ref_neg.ravel())),
+                 (st.roc(symmetric=True), roc_from_distances(
+                     np.concatenate([ref_pos, np.sqrt(d[rows, gs])[gs != gt]]),
+                     np.sqrt(d[rows[:, None], st.neg_targets_sym]).ravel()))):
+        _assert_same_polyline(a, b)
+
+
+def _corners(r):
+    """The points of an ROC curve without the interior points of its horizontal runs."""
+    t = r.tpr
+    interior = np.r_[False, (t[1:-1] == t[:-2]) & (t[1:-1] == t[2:]), False]
+    return r.fpr[~interior], r.tpr[~interior]
+
+
+def _assert_same_polyline(a, b):
+    """``a`` (corners) traces the curve ``b`` of roc_from_distances exactly."""
+    fa, ta = _corners(a)
+    fb, tb = _corners(b)
+    np.testing.assert_array_equal(fa, fb)
+    np.testing.assert_array_equal(ta, tb)
+    assert (a.n_pos, a.n_neg) == (b.n_pos, b.n_neg)
+    assert a.auc == pytest.approx(b.auc, rel=1e-13, abs=1e-15)
+    assert a.eer == pytest.approx(b.eer, rel=1e-13, abs=1e-15)
+    grid = np.concatenate([[0.0], np.logspace(-5, 0, 251), b.fpr])
+    np.testing.assert_array_equal(a.tpr_at(grid), b.tpr_at(grid))
+
+
+def test_roc_from_positive_counts_traces_the_full_curve():
+    """Corners from where each negative lies among the positives: the curve of
+    roc_from_distances, ties between positives and negatives included."""
+    rng = np.random.default_rng(11)
+    for pos, neg in [(rng.random(300), rng.random(5000) + 0.2),
+                     (np.round(rng.random(200) * 10), np.round(rng.random(900) * 15)),
+                     (np.zeros(4), np.zeros(7)),
+                     (np.array([1.0, 2.0]), np.array([0.5, 3.0, 3.0])),
+                     (rng.random(50) + 2, rng.random(80))]:
+        p = np.sort(pos)
+        r = roc_from_positive_counts(p, np.searchsorted(p, neg, side="left"),
+                                     np.searchsorted(p, neg, side="right"))
+        full = roc_from_distances(pos, neg)
+        _assert_same_polyline(r, full)
+        # each kept threshold gives its point
+        for f, t, h in zip(r.fpr, r.tpr, r.thresholds, strict=True):
+            assert np.mean(neg <= h) == f and np.mean(pos <= h) == t
 
 
 def test_screen_is_used_and_falls_back(monkeypatch):

@@ -54,6 +54,7 @@ from torch_awft.eval.matching import (
     roc_auc,
     roc_from_distances,
     roc_from_histograms,
+    roc_from_positive_counts,
     symmetric_flip_rate,
     tpr_at_fpr,
 )
@@ -119,6 +120,7 @@ __all__ = [
     "roc_auc",
     "roc_from_distances",
     "roc_from_histograms",
+    "roc_from_positive_counts",
     "surface_area",
     "symmetric_flip_rate",
     "tpr_at_fpr",

@@ -60,6 +60,7 @@ from torch_awft.eval.matching.curves import (
     roc_auc,
     roc_from_distances,
     roc_from_histograms,
+    roc_from_positive_counts,
     tpr_at_fpr,
 )
 from torch_awft.eval.matching.inputs import NORMALIZATIONS, normalize_descriptors, random_queries
@@ -107,6 +108,7 @@ __all__ = [
     "roc_auc",
     "roc_from_distances",
     "roc_from_histograms",
+    "roc_from_positive_counts",
     "symmetric_flip_rate",
     "tpr_at_fpr",
 ]

@@ -21,6 +21,7 @@ __all__ = [
     "roc_auc",
     "roc_from_distances",
     "roc_from_histograms",
+    "roc_from_positive_counts",
     "tpr_at_fpr",
 ]
 
@@ -179,6 +180,54 @@ def roc_from_distances(pos: ArrayLike, neg: ArrayLike) -> RocCurve:
         int(p.size),
         int(ng.size),
     )
+
+
+def roc_from_positive_counts(
+    pos_sorted: ArrayLike, n_below: ArrayLike, n_upto: ArrayLike
+) -> RocCurve:
+    """The ROC of :func:`roc_from_distances` from where each negative lies among the sorted
+    positives, without the negatives' values: its corners only.
+
+    The curve of :func:`roc_from_distances` has one point per distinct distance; between two
+    consecutive distinct positive values its points run horizontally. This curve keeps the
+    points at each distinct positive value u (FPR = #neg ≤ u), the last point before it
+    (FPR = #neg < u, threshold the float just below u) and (1, 1) (threshold +inf where
+    negatives lie above every positive), and drops the interior points of the horizontal
+    runs: the same polyline, so the same AUC, EER and TPR at any FPR up to float64 rounding
+    of the sums (the trapezoids of a run are added as one).
+
+    Parameters
+    ----------
+    pos_sorted : ndarray of shape (p,), float, non-decreasing
+        Descriptor distances of corresponding pairs.
+    n_below, n_upto : ndarray of shape (k,), int
+        Per negative distance v: #{pos < v} and #{pos ≤ v}.
+
+    Returns
+    -------
+    RocCurve
+    """
+    p = np.asarray(pos_sorted, np.float64).ravel()
+    below = np.asarray(n_below, np.int64).ravel()
+    upto = np.asarray(n_upto, np.int64).ravel()
+    if p.size == 0 or below.size == 0:
+        raise ValueError(f"an ROC needs positives and negatives, got {p.size} and {below.size}")
+    # distinct positive values u_i, with #pos < u_i = before[i] and #pos ≤ u_i = after[i];
+    # a negative v is < u_i iff #{pos ≤ v} ≤ before[i], and ≤ u_i iff #{pos < v} ≤ before[i]
+    last = np.flatnonzero(np.r_[p[1:] != p[:-1], True])
+    after = last + 1
+    before = np.r_[0, after[:-1]]
+    neg_lt = np.cumsum(np.bincount(upto, minlength=p.size + 1))[before]
+    neg_le = np.cumsum(np.bincount(below, minlength=p.size + 1))[before]
+    u = p[last]
+    n_neg = below.size
+    fp = np.concatenate([[0], np.stack([neg_lt, neg_le], axis=1).ravel(), [n_neg]])
+    tp = np.concatenate([[0], np.stack([before, after], axis=1).ravel(), [p.size]])
+    thr = np.concatenate([[-np.inf], np.stack([np.nextafter(u, -np.inf), u], axis=1).ravel(),
+                          [np.inf]])
+    # drop repeated points (no negative between two positive values, none above the last)
+    keep = np.r_[True, (fp[1:] != fp[:-1]) | (tp[1:] != tp[:-1])]
+    return RocCurve(fp[keep] / n_neg, tp[keep] / p.size, thr[keep], int(p.size), int(n_neg))
 
 
 def roc_from_histograms(edges: ArrayLike, pos_counts: ArrayLike, neg_counts: ArrayLike) -> RocCurve:

@@ -118,6 +118,10 @@ class _Screen:
         m = len(y)
         edges = sorted({0, m, *(int(round(q * m)) for q in self.CUTS)})
         self.ranges = [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+        self.column = np.empty(m, dtype=np.int64)  # block column of each target
+        self.column[self.perm] = np.arange(m)
+        stops = [r.stop for r in self.ranges]
+        self.target_range = np.searchsorted(stops, self.column, side="right")
         ymax = np.array([ycsq[self.perm[r.stop - 1]] for r in self.ranges])
         u, u64, k = 2.0**-24, 2.0**-53, c + 1
         gamma = k * u / (1 - k * u)
@@ -144,6 +148,19 @@ class _Screen:
     def exact_rows(self, qb: NDArray[np.int64], idx: NDArray[np.int64]) -> NDArray[np.float64]:
         """float64 ``d`` of each query ``qb[r]`` to the targets ``idx[r]``, ``(b, k)``."""
         return paired_squared_distances(self.x, self.y, self.xsq, self.ysq, qb, idx)
+
+    def estimates(
+        self, e: NDArray[np.float32], qb: NDArray[np.int64], idx: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``d`` of each query ``qb[r]`` to the targets ``idx[r]`` read off the block, and a
+        half-width that bounds its error: ``|d − estimate| ≤ width``, ``(b, k)`` float64 each."""
+        xoff = self.xoff[qb, None]
+        est = e[np.arange(len(qb))[:, None], self.column[idx]].astype(np.float64)
+        est /= self.s2  # exact: a power of two
+        est += xoff
+        width = self.delta[qb[:, None], self.target_range[idx]] / self.s2
+        width += 4.0 * 2.0**-53 * (np.abs(est) + np.abs(xoff))  # the rounding of the sum
+        return est, width
 
     def _open(self, e, qb, lo, hi, rows):
         """``(row, target)`` of the entries with lo ≤ e ≤ hi in ``rows`` (thresholds

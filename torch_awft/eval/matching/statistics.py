@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._validation import Options, validate
 from torch_awft.eval.geodesics import GeodesicLookup, as_geodesic
-from torch_awft.eval.matching.curves import RocCurve, roc_from_distances, roc_from_histograms
+from torch_awft.eval.matching.curves import (
+    RocCurve,
+    roc_from_distances,
+    roc_from_histograms,
+    roc_from_positive_counts,
+)
 from torch_awft.eval.matching.inputs import _block_rows, _pair, _queries
 from torch_awft.eval.matching.neighbours import _ranks_in_block, _Screen
 from torch_awft.spectral.neighbours import squared_distances
@@ -38,6 +44,28 @@ _SCREEN_ELEMENTS = 1 << 20  # float32 elements per screened block (4 MB)
 #: Entries per query the float32 screen may recompute in its first block before the pair
 #: falls back to float64 blocks (where the screen costs more than it saves).
 _SCREEN_MAX_OPEN = 4
+#: Bins of the grid on which the screened ROC places most negatives among the positives.
+_ROC_GRID_BINS = 1 << 18
+
+
+class _OnDemand:
+    """A dataclass field that may be given as a zero-argument callable: computed on first
+    read, then kept (the float64 negative distances, which the screened ROC does not need)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = "_" + name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return None  # the field's default
+        value = obj.__dict__[self.slot]
+        if callable(value):
+            value = value()
+            obj.__dict__[self.slot] = value
+        return value
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__[self.slot] = value
 
 
 @dataclass(frozen=True)
@@ -57,7 +85,8 @@ class MatchStatistics:
     d_pos, d_pos_mirror : ndarray of shape (q,), float64 (or None)
         Descriptor distances of (x, π(x)) and (x, s_Y(π(x))).
     d_neg, d_neg_sym : ndarray of shape (q, k), float64, or None
-        Sampled negative distances (exact / symmetric negative set).
+        Sampled negative distances (exact / symmetric negative set); on the float32-screened
+        path computed on first access (the ROC is decided without them).
     neg_targets, neg_targets_sym : ndarray of shape (q, k), int64, or None
         The sampled negative target vertices behind ``d_neg`` / ``d_neg_sym`` (read-only:
         the same seeded draw is shared by later calls with the same ground truth).
@@ -78,8 +107,8 @@ class MatchStatistics:
     ranks_mirror: NDArray[np.int64] | None
     d_pos: NDArray[np.float64]
     d_pos_mirror: NDArray[np.float64] | None
-    d_neg: NDArray[np.float64] | None = None
-    d_neg_sym: NDArray[np.float64] | None = None
+    d_neg: NDArray[np.float64] | None = _OnDemand()
+    d_neg_sym: NDArray[np.float64] | None = _OnDemand()
     neg_targets: NDArray[np.int64] | None = None
     neg_targets_sym: NDArray[np.int64] | None = None
     hist_edges: NDArray[np.float64] | None = None
@@ -101,10 +130,15 @@ class MatchStatistics:
         return np.minimum(self.ranks, self.ranks_mirror)
 
     def roc(self, symmetric: bool = False) -> RocCurve:
-        """The ROC curve from the stored distances or histograms."""
+        """The ROC curve from the stored distances or histograms; where the float32 screen
+        decided the sampled negatives, the corners of that curve
+        (:func:`~torch_awft.eval.matching.roc_from_positive_counts`)."""
         if symmetric and self.gt_sym is None:
             raise ValueError("the symmetric ROC needs gt_sym")
-        if self.negatives == "sampled":
+        screened = self.extra.get("roc")
+        if self.negatives == "sampled" and screened is not None:
+            r = screened[symmetric]
+        elif self.negatives == "sampled":
             if symmetric:
                 distinct = self.gt_sym != self.gt
                 pos = np.concatenate([self.d_pos, self.d_pos_mirror[distinct]])
@@ -286,6 +320,11 @@ def match_statistics(
     d_pos = np.empty(nq, dtype=np.float64)
     ranks_m = np.empty(nq, dtype=np.int64) if s is not None else None
     d_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
+    # squared positive distances and the screen's estimates of the negative ones
+    sq_pos = np.empty(nq, dtype=np.float64)
+    sq_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
+    est = {k: (np.empty(a.shape), np.empty(a.shape))
+           for k, a in (("neg", neg_idx), ("neg_sym", neg_idx_sym)) if a is not None}
     d_neg = np.empty(neg_idx.shape) if neg_idx is not None else None
     d_neg_s = np.empty(neg_idx_sym.shape) if neg_idx_sym is not None else None
     hist: dict[str, NDArray[np.int64]] = {}
@@ -321,12 +360,12 @@ def match_statistics(
                           screen.opened, e.size)
                 screen = None
                 continue
-            matches[sl], ranks[sl], d_pos[sl] = mb, rb, np.sqrt(dt)
+            matches[sl], ranks[sl], d_pos[sl], sq_pos[sl] = mb, rb, np.sqrt(dt), dt
             if s is not None:
-                ranks_m[sl], d_pos_m[sl] = rbs, np.sqrt(dts)
-            for dn, idx in ((d_neg, neg_idx), (d_neg_s, neg_idx_sym)):
-                if dn is not None:
-                    dn[sl] = np.sqrt(screen.exact_rows(qb, idx[sl]))
+                ranks_m[sl], d_pos_m[sl], sq_pos_m[sl] = rbs, np.sqrt(dts), dts
+            for name, idx in (("neg", neg_idx), ("neg_sym", neg_idx_sym)):
+                if idx is not None:
+                    est[name][0][sl], est[name][1][sl] = screen.estimates(e, qb, idx[sl])
             lo = sl.stop
             continue
         sl = slice(lo, min(lo + _block_rows(m, chunk_size), nq))
@@ -364,6 +403,17 @@ def match_statistics(
                     bins[rows[distinct], sb[distinct]], minlength=n_bins
                 )
 
+    extra: dict[str, Any] = {}
+    if screen is not None and negatives == "sampled":
+        extra["roc"] = {False: _screened_roc(sq_pos, est["neg"], neg_idx, q, screen)}
+        d_neg = partial(_negative_distances, screen, q, neg_idx)
+        if s is not None:
+            distinct = s != g
+            extra["roc"][True] = _screened_roc(
+                np.concatenate([sq_pos, sq_pos_m[distinct]]), est["neg_sym"], neg_idx_sym, q,
+                screen)
+            d_neg_s = partial(_negative_distances, screen, q, neg_idx_sym)
+
     return MatchStatistics(
         queries=q,
         gt=g,
@@ -386,4 +436,62 @@ def match_statistics(
         n_negatives=n_negatives if negatives == "sampled" else None,
         exclude_radius=exclude_radius,
         n_targets=m,
+        extra=extra,
     )
+
+
+def _negative_distances(screen: _Screen, q: NDArray[np.int64],
+                        idx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """float64 distances of each query ``q[r]`` to its sampled negatives ``idx[r]``, ``(q, k)``
+    (the bits of the float64 block path, see
+    :func:`~torch_awft.spectral.neighbours.paired_squared_distances`)."""
+    return np.sqrt(screen.exact_rows(q, idx))
+
+
+def _screened_roc(
+    sq_pos: NDArray[np.float64],
+    estimates: tuple[NDArray[np.float64], NDArray[np.float64]],
+    idx: NDArray[np.int64],
+    q: NDArray[np.int64],
+    screen: _Screen,
+) -> RocCurve:
+    """The ROC of the float64 distances (corners, :func:`roc_from_positive_counts`) from the
+    exact squared positive distances ``(p,)`` and the screen's estimates ``(q, k)`` of the
+    negative ones (with their error half-widths).
+
+    A negative whose estimate lies more than two half-widths from every positive is placed
+    among the positives by its estimate: its float64 distance is on the same side of each,
+    with a margin of at least one half-width, far more than the rounding of a square root, so
+    no tie is lost. The others (a few percent) are computed in float64 and placed by value.
+    """
+    order = np.argsort(sq_pos, kind="stable")
+    psq = sq_pos[order]
+    pos = np.sqrt(psq)  # non-decreasing, the values roc_from_distances sorts
+    value, width = estimates[0].ravel(), estimates[1].ravel()
+    # #{positives with d² < estimate} from a fine uniform grid, for the negatives whose band
+    # shares no bin with a positive (a lookup instead of a binary search of every negative):
+    # the bin index is monotone in d², so positives in a lower bin lie below the band
+    grid = _ROC_GRID_BINS
+    span = psq[-1] - psq[0]
+    step = span / grid if span > 0 else 1.0
+
+    def bin_of(d2: NDArray[np.float64]) -> NDArray[np.int64]:
+        return np.clip(np.floor((d2 - psq[0]) / step), -1, grid + 1).astype(np.int64) + 1
+
+    counts = np.r_[0, np.cumsum(np.bincount(bin_of(psq), minlength=grid + 3))]
+    below = counts[bin_of(value - 2.0 * width)]
+    unsure = np.flatnonzero(counts[bin_of(value + 2.0 * width) + 1] != below)
+    below[unsure] = np.searchsorted(psq, value[unsure])
+    padded = np.concatenate([[-np.inf], psq, [np.inf]])
+    b, v, w = below[unsure], value[unsure], 2.0 * width[unsure]
+    near = (padded[b] >= v - w) | (padded[b + 1] <= v + w)
+    upto = below.copy()
+    k = idx.shape[1]
+    amb = unsure[near]
+    if amb.size:
+        v = np.sqrt(screen.exact(q[amb // k], idx.ravel()[amb]))
+        below[amb] = np.searchsorted(pos, v, side="left")
+        upto[amb] = np.searchsorted(pos, v, side="right")
+    log.debug("screened ROC: %d of %d negatives searched, %d decided in float64",
+              unsure.size, value.size, amb.size)
+    return roc_from_positive_counts(pos, below, upto)
