@@ -10,7 +10,7 @@ old/new ratio, and whether the written reports (``pairs.csv``, ``summary.csv``, 
 
 The geodesic rows are read into memory before the clock starts (the "geodesics cached" case);
 their loading time is printed separately.  Descriptors are computed once, by this checkout,
-through the bases cache.
+through the bases cache (or read from ``--descriptors``, which keeps them between runs).
 
 Example (FAUST test pairs, the paper's AWFT descriptor)::
 
@@ -99,13 +99,14 @@ def main(argv=None) -> int:
     ap.add_argument("--geodesic-cache", required=True, help="geodesic cache folder")
     ap.add_argument("--old-rev", default="6e525fd", help="git revision of the old library")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--descriptors", help="npz of this method's descriptors by shape name: "
+                    "read when it holds every shape, else written after describing")
     ap.add_argument("--modes", default="nn,maps", help="nn (descriptors) and/or maps")
     # worker mode (internal)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--tree", help=argparse.SUPPRESS)
     ap.add_argument("--mode", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
-    ap.add_argument("--descriptors", help=argparse.SUPPRESS)
     ap.add_argument("--maps", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -127,11 +128,21 @@ def main(argv=None) -> int:
     subprocess.run(["tar", "-x", "-C", str(old)], input=arch, check=True)
     ds, pairs = _pairs(args)
     used = sorted({i for p in pairs for i in p})
-    t = time.perf_counter()
-    desc = describe_samples([ds[i] for i in used], [args.method], cache=args.cache,
-                            progress=False)[args.method]
-    print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method {args.method}: "
-          f"described in {time.perf_counter() - t:.1f} s")
+    names = [ds[i].name for i in used]
+    kept = dict(np.load(args.descriptors)) if args.descriptors and Path(
+        args.descriptors).exists() else {}
+    if all(n in kept for n in names):
+        desc = {n: kept[n] for n in names}
+        print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method {args.method}: "
+              f"descriptors read from {args.descriptors}")
+    else:
+        t = time.perf_counter()
+        desc = describe_samples([ds[i] for i in used], [args.method], cache=args.cache,
+                                progress=False)[args.method]
+        print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method "
+              f"{args.method}: described in {time.perf_counter() - t:.1f} s")
+        if args.descriptors:
+            np.savez(args.descriptors, **{**kept, **desc})
     files = {"desc": str(tmp / "desc.npz"), "maps": str(tmp / "maps.npz")}
     np.savez(files["desc"], **desc)
     seq = [ds[i] if i in used else None for i in range(max(used) + 1)]

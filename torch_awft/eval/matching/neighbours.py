@@ -66,8 +66,10 @@ def _ranks_in_block(d: NDArray, t: NDArray[np.int64], cols: NDArray[np.int64]) -
 
 def _row_count(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
     """True entries per row of a C-contiguous 2-D mask (a uint8 sum: about twice as fast as
-    ``count_nonzero(axis=1)``, which converts the mask first)."""
-    return mask.view(np.uint8).sum(axis=1, dtype=np.int32).astype(np.int64)
+    ``count_nonzero(axis=1)``, which converts the mask first; into uint16 where a row is
+    short enough, twice as fast again as into int32)."""
+    acc = np.uint16 if mask.shape[1] < 1 << 16 else np.int32
+    return mask.view(np.uint8).sum(axis=1, dtype=acc).astype(np.int64)
 
 
 class _Screen:

@@ -459,31 +459,37 @@ def _screened_roc(
     exact squared positive distances ``(p,)`` and the screen's estimates ``(q, k)`` of the
     negative ones (with their error half-widths).
 
-    A negative whose estimate lies more than two half-widths from every positive is placed
-    among the positives by its estimate: its float64 distance is on the same side of each,
-    with a margin of at least one half-width, far more than the rounding of a square root, so
-    no tie is lost. The others (a few percent) are computed in float64 and placed by value.
+    A negative whose band (estimate ± half-width, widened by 2⁻⁴⁸ of the estimate) holds no
+    positive is placed among the positives by its estimate: its float64 distance lies in the
+    band, on the same side of each positive, and more than 2⁻⁴⁸ relative from it, more than
+    the rounding of a square root can close, so no tie is lost. The others (a few percent)
+    are computed in float64 and placed by value.
     """
     order = np.argsort(sq_pos, kind="stable")
     psq = sq_pos[order]
     pos = np.sqrt(psq)  # non-decreasing, the values roc_from_distances sorts
     value, width = estimates[0].ravel(), estimates[1].ravel()
+    width = width + 2.0**-48 * np.abs(value)
     # #{positives with d² < estimate} from a fine uniform grid, for the negatives whose band
     # shares no bin with a positive (a lookup instead of a binary search of every negative):
     # the bin index is monotone in d², so positives in a lower bin lie below the band
     grid = _ROC_GRID_BINS
     span = psq[-1] - psq[0]
-    step = span / grid if span > 0 else 1.0
+    step = max(span / grid, 1e-30) if span > 0 else 1.0  # 1 / step finite in float32
 
-    def bin_of(d2: NDArray[np.float64]) -> NDArray[np.int64]:
-        return np.clip(np.floor((d2 - psq[0]) / step), -1, grid + 1).astype(np.int64) + 1
+    origin, scale = np.float32(psq[0]), np.float32(1.0 / step)
+
+    def bin_of(d2: NDArray[np.float64]) -> NDArray[np.int32]:
+        # float32 rounding, scaling and truncation are all monotone: that is all it needs
+        t = (d2.astype(np.float32) - origin) * scale
+        return np.clip(t, -1, grid + 1, out=t).astype(np.int32) + 1
 
     counts = np.r_[0, np.cumsum(np.bincount(bin_of(psq), minlength=grid + 3))]
-    below = counts[bin_of(value - 2.0 * width)]
-    unsure = np.flatnonzero(counts[bin_of(value + 2.0 * width) + 1] != below)
+    below = counts[bin_of(value - width)]
+    unsure = np.flatnonzero(counts[bin_of(value + width) + 1] != below)
     below[unsure] = np.searchsorted(psq, value[unsure])
     padded = np.concatenate([[-np.inf], psq, [np.inf]])
-    b, v, w = below[unsure], value[unsure], 2.0 * width[unsure]
+    b, v, w = below[unsure], value[unsure], width[unsure]
     near = (padded[b] >= v - w) | (padded[b + 1] <= v + w)
     upto = below.copy()
     k = idx.shape[1]
