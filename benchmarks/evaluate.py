@@ -4,7 +4,8 @@ Runs ``evaluate_methods`` (descriptor pipeline: CMC, ROC, CQC, flip rate) and
 ``evaluate_maps`` (the per-pair cost after a point map: geodesic errors, CQC, flip rate) of
 the library at ``--old-rev`` (exported with ``git archive``) and of this checkout on the same
 pairs, the same descriptors and the same cached geodesic rows, alternating the two ``--repeats``
-times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall), the
+times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall, and the lower
+quartile of the single pairs' CPU times, the steadiest figure under load), the
 old/new ratio, and whether the written reports (``pairs.csv``, ``summary.csv``, ``summary.md``,
 ``curves.csv``) are byte-identical.
 
@@ -50,7 +51,7 @@ def worker(args) -> None:
     from threadpoolctl import threadpool_limits
 
     from torch_awft.correspondence import evaluation_pairs
-    from torch_awft.eval.report import evaluate_maps, evaluate_methods
+    from torch_awft.eval.report import EvaluationResults, evaluate_maps, evaluate_methods
 
     ds, pairs = _pairs(args)
     used = sorted({i for p in pairs for i in p})
@@ -62,15 +63,24 @@ def worker(args) -> None:
         for p in ps:
             p.geodesic.prefetch(np.concatenate([p.gt, p.gt_sym]))
         geo = time.perf_counter() - t
-        c0, w0 = time.process_time(), time.perf_counter()
         if args.mode == "nn":
-            res = evaluate_methods({args.method: desc}, ps, progress=False)
+            def one(p):
+                return evaluate_methods({args.method: desc}, [p], progress=False).records
         else:
             maps = dict(np.load(args.maps))
-            res = evaluate_maps({args.method: maps}, ps, progress=False)
+
+            def one(p):
+                return evaluate_maps({args.method: maps}, [p], progress=False).records
+        records, per_pair = [], []
+        c0, w0 = time.process_time(), time.perf_counter()
+        for p in ps:  # pair by pair (the serial order), to read the CPU time of each
+            c = time.process_time()
+            records += one(p)
+            per_pair.append(time.process_time() - c)
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    res.write(args.out)
-    print(json.dumps({"cpu": cpu, "wall": wall, "geodesics_s": geo, "n": len(ps)}))
+    EvaluationResults(records).write(args.out)
+    print(json.dumps({"cpu": cpu, "wall": wall, "geodesics_s": geo, "n": len(ps),
+                      "per_pair": per_pair}))
 
 
 def _run(tree: Path, args, mode: str, out: Path, files: dict) -> dict:
@@ -156,6 +166,8 @@ def main(argv=None) -> int:
 
 
 def _compare(args, old: Path, tmp: Path, files: dict) -> int:
+    import numpy as np
+
     status = 0
     for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
         times: dict[str, list[dict]] = {"old": [], "new": []}
@@ -168,10 +180,15 @@ def _compare(args, old: Path, tmp: Path, files: dict) -> int:
         best = {k: min(r["cpu"] for r in v) / n for k, v in times.items()}
         wall = {k: min(r["wall"] for r in v) / n for k, v in times.items()}
         geo = min(r["geodesics_s"] for r in times["new"])
+        # under load the fastest quarter of the single pairs is the steadiest figure
+        quart = {k: float(np.quantile([t for r in v for t in r["per_pair"]], 0.25))
+                 for k, v in times.items()}
         print(f"[{mode}] per pair, best of {args.repeats}: old {best['old']:.4f} s CPU "
               f"({wall['old']:.4f} s wall), new {best['new']:.4f} s CPU ({wall['new']:.4f} s "
               f"wall); old/new = {best['old'] / best['new']:.2f}x CPU, "
-              f"{wall['old'] / wall['new']:.2f}x wall; geodesic rows loaded in {geo:.1f} s; "
+              f"{wall['old'] / wall['new']:.2f}x wall; single pairs, lower quartile of CPU: "
+              f"old {quart['old']:.4f} s, new {quart['new']:.4f} s, "
+              f"{quart['old'] / quart['new']:.2f}x; geodesic rows loaded in {geo:.1f} s; "
               f"reports identical: {same}")
         status |= not same
     return status

@@ -126,6 +126,24 @@ def _assert_same_polyline(a, b):
     np.testing.assert_array_equal(a.tpr_at(grid), b.tpr_at(grid))
 
 
+@pytest.mark.parametrize("bins", [1, 4, 1 << 22])
+def test_screened_roc_grid_changes_only_the_work(bins, monkeypatch):
+    """The grid that places the screened negatives among the positives decides nothing: a
+    single bin (every negative searched) or a very fine one give the float64 curve."""
+    rng = np.random.default_rng(4)
+    n = 600
+    x = rng.standard_normal((n, 9))
+    y = x + 0.3 * rng.standard_normal(x.shape)
+    gt, gs = np.arange(n), rng.permutation(n)
+    monkeypatch.setattr(statistics_mod, "_ROC_GRID_BINS", bins)
+    st = match_statistics(x, y, gt, gt_sym=gs, n_negatives=50)
+    assert "roc" in st.extra  # the screened path
+    _, _, _, d = _reference(x, y, gt, gs, np.arange(n))
+    rows = np.arange(n)
+    _assert_same_polyline(st.roc(), roc_from_distances(
+        np.sqrt(d[rows, gt]), np.sqrt(d[rows[:, None], st.neg_targets]).ravel()))
+
+
 def test_roc_from_positive_counts_traces_the_full_curve():
     """Corners from where each negative lies among the positives: the curve of
     roc_from_distances, ties between positives and negatives included."""
