@@ -135,7 +135,7 @@ def test_screened_roc_grid_changes_only_the_work(bins, monkeypatch):
     x = rng.standard_normal((n, 9))
     y = x + 0.3 * rng.standard_normal(x.shape)
     gt, gs = np.arange(n), rng.permutation(n)
-    monkeypatch.setattr(statistics_mod, "_ROC_GRID_BINS", bins)
+    monkeypatch.setattr(statistics_mod._Grid, "BINS", bins)
     st = match_statistics(x, y, gt, gt_sym=gs, n_negatives=50)
     assert "roc" in st.extra  # the screened path
     _, _, _, d = _reference(x, y, gt, gs, np.arange(n))

@@ -44,8 +44,6 @@ _SCREEN_ELEMENTS = 1 << 20  # float32 elements per screened block (4 MB)
 #: Entries per query the float32 screen may recompute in its first block before the pair
 #: falls back to float64 blocks (where the screen costs more than it saves).
 _SCREEN_MAX_OPEN = 4
-#: Bins of the grid on which the screened ROC places most negatives among the positives.
-_ROC_GRID_BINS = 1 << 18
 
 
 class _OnDemand:
@@ -320,11 +318,11 @@ def match_statistics(
     d_pos = np.empty(nq, dtype=np.float64)
     ranks_m = np.empty(nq, dtype=np.int64) if s is not None else None
     d_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
-    # squared positive distances and the screen's estimates of the negative ones
+    # squared positive distances, and the bins of the screen's bounds on the negative ones
     sq_pos = np.empty(nq, dtype=np.float64)
     sq_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
-    est = {k: (np.empty(a.shape), np.empty(a.shape))
-           for k, a in (("neg", neg_idx), ("neg_sym", neg_idx_sym)) if a is not None}
+    bounds = {k: (np.empty(a.shape, np.int32), np.empty(a.shape, np.int32))
+              for k, a in (("neg", neg_idx), ("neg_sym", neg_idx_sym)) if a is not None}
     d_neg = np.empty(neg_idx.shape) if neg_idx is not None else None
     d_neg_s = np.empty(neg_idx_sym.shape) if neg_idx_sym is not None else None
     hist: dict[str, NDArray[np.int64]] = {}
@@ -343,7 +341,9 @@ def match_statistics(
     # 1e-5 of the norms), which the first block shows by how many entries it had to open
     screen = None
     if negatives != "all":
-        screen = _Screen(x, y, np.einsum("ij,ij->i", x, x), ysq)
+        xsq = np.einsum("ij,ij->i", x, x)
+        screen = _Screen(x, y, xsq, ysq)
+        grid = _Grid((np.sqrt(xsq.max()) + np.sqrt(ysq.max())) ** 2)
         b = _block_rows(m, chunk_size, _SCREEN_ELEMENTS)
     lo = 0
     while lo < nq:
@@ -365,7 +365,10 @@ def match_statistics(
                 ranks_m[sl], d_pos_m[sl], sq_pos_m[sl] = rbs, np.sqrt(dts), dts
             for name, idx in (("neg", neg_idx), ("neg_sym", neg_idx_sym)):
                 if idx is not None:
-                    est[name][0][sl], est[name][1][sl] = screen.estimates(e, qb, idx[sl])
+                    value, width = screen.estimates(e, qb, idx[sl])
+                    width += 2.0**-48 * np.abs(value)
+                    bounds[name][0][sl] = grid.bin(value - width)
+                    bounds[name][1][sl] = grid.bin(value + width)
             lo = sl.stop
             continue
         sl = slice(lo, min(lo + _block_rows(m, chunk_size), nq))
@@ -405,13 +408,13 @@ def match_statistics(
 
     extra: dict[str, Any] = {}
     if screen is not None and negatives == "sampled":
-        extra["roc"] = {False: _screened_roc(sq_pos, est["neg"], neg_idx, q, screen)}
+        extra["roc"] = {False: _screened_roc(sq_pos, bounds["neg"], neg_idx, q, screen, grid)}
         d_neg = partial(_negative_distances, screen, q, neg_idx)
         if s is not None:
             distinct = s != g
             extra["roc"][True] = _screened_roc(
-                np.concatenate([sq_pos, sq_pos_m[distinct]]), est["neg_sym"], neg_idx_sym, q,
-                screen)
+                np.concatenate([sq_pos, sq_pos_m[distinct]]), bounds["neg_sym"], neg_idx_sym,
+                q, screen, grid)
             d_neg_s = partial(_negative_distances, screen, q, neg_idx_sym)
 
     return MatchStatistics(
@@ -448,56 +451,54 @@ def _negative_distances(screen: _Screen, q: NDArray[np.int64],
     return np.sqrt(screen.exact_rows(q, idx))
 
 
+class _Grid:
+    """Uniform bins of squared distances on [0, ``upper``]: a monotone bin index (float32
+    rounding, scaling and truncation are all monotone, which is all the screened ROC needs),
+    below 0 and above ``upper`` clipped into bins of their own."""
+
+    BINS = 1 << 20
+
+    def __init__(self, upper: float) -> None:
+        self.scale = np.float32(self.BINS / upper if upper > 1e-30 else 1.0)
+
+    def bin(self, d2: NDArray[np.float64]) -> NDArray[np.int32]:
+        """Bin index in [0, BINS + 2] of each squared distance."""
+        t = d2.astype(np.float32) * self.scale
+        return np.clip(t, -1, self.BINS + 1, out=t).astype(np.int32) + 1
+
+
 def _screened_roc(
     sq_pos: NDArray[np.float64],
-    estimates: tuple[NDArray[np.float64], NDArray[np.float64]],
+    bounds: tuple[NDArray[np.int32], NDArray[np.int32]],
     idx: NDArray[np.int64],
     q: NDArray[np.int64],
     screen: _Screen,
+    grid: _Grid,
 ) -> RocCurve:
     """The ROC of the float64 distances (corners, :func:`roc_from_positive_counts`) from the
-    exact squared positive distances ``(p,)`` and the screen's estimates ``(q, k)`` of the
-    negative ones (with their error half-widths).
+    exact squared positive distances ``(p,)`` and the bins ``(q, k)`` of the lower and upper
+    bounds of the negative ones that the screen gives.
 
-    A negative whose band (estimate ± half-width, widened by 2⁻⁴⁸ of the estimate) holds no
-    positive is placed among the positives by its estimate: its float64 distance lies in the
-    band, on the same side of each positive, and more than 2⁻⁴⁸ relative from it, more than
-    the rounding of a square root can close, so no tie is lost. The others (a few percent)
-    are computed in float64 and placed by value.
+    The bounds are the estimate ± its error half-width, widened by 2⁻⁴⁸ of the estimate. A
+    negative whose bins from lower to upper bound hold no positive is placed among the
+    positives by them: its float64 distance lies between the bounds, so on the same side of
+    each positive, and more than 2⁻⁴⁸ relative from it, more than the rounding of a square
+    root can close, so no tie is lost. The others (a few percent) are computed in float64 and
+    placed by value.
     """
-    order = np.argsort(sq_pos, kind="stable")
-    psq = sq_pos[order]
+    psq = np.sort(sq_pos)
     pos = np.sqrt(psq)  # non-decreasing, the values roc_from_distances sorts
-    value, width = estimates[0].ravel(), estimates[1].ravel()
-    width = width + 2.0**-48 * np.abs(value)
-    # #{positives with d² < estimate} from a fine uniform grid, for the negatives whose band
-    # shares no bin with a positive (a lookup instead of a binary search of every negative):
-    # the bin index is monotone in d², so positives in a lower bin lie below the band
-    grid = _ROC_GRID_BINS
-    span = psq[-1] - psq[0]
-    step = max(span / grid, 1e-30) if span > 0 else 1.0  # 1 / step finite in float32
-
-    origin, scale = np.float32(psq[0]), np.float32(1.0 / step)
-
-    def bin_of(d2: NDArray[np.float64]) -> NDArray[np.int32]:
-        # float32 rounding, scaling and truncation are all monotone: that is all it needs
-        t = (d2.astype(np.float32) - origin) * scale
-        return np.clip(t, -1, grid + 1, out=t).astype(np.int32) + 1
-
-    counts = np.r_[0, np.cumsum(np.bincount(bin_of(psq), minlength=grid + 3))]
-    below = counts[bin_of(value - width)]
-    unsure = np.flatnonzero(counts[bin_of(value + width) + 1] != below)
-    below[unsure] = np.searchsorted(psq, value[unsure])
-    padded = np.concatenate([[-np.inf], psq, [np.inf]])
-    b, v, w = below[unsure], value[unsure], width[unsure]
-    near = (padded[b] >= v - w) | (padded[b + 1] <= v + w)
+    lower, upper = bounds[0].ravel(), bounds[1].ravel()
+    # counts[b] = #{positives in bins < b}: those lie below any distance of bin b
+    counts = np.zeros(grid.BINS + 4, dtype=np.int32)
+    np.cumsum(np.bincount(grid.bin(psq), minlength=grid.BINS + 3), out=counts[1:])
+    below = counts[lower].astype(np.int64)
+    unsure = np.flatnonzero(counts[upper + 1] != below)
     upto = below.copy()
     k = idx.shape[1]
-    amb = unsure[near]
-    if amb.size:
-        v = np.sqrt(screen.exact(q[amb // k], idx.ravel()[amb]))
-        below[amb] = np.searchsorted(pos, v, side="left")
-        upto[amb] = np.searchsorted(pos, v, side="right")
-    log.debug("screened ROC: %d of %d negatives searched, %d decided in float64",
-              unsure.size, value.size, amb.size)
+    if unsure.size:
+        v = np.sqrt(screen.exact(q[unsure // k], idx.ravel()[unsure]))
+        below[unsure] = np.searchsorted(pos, v, side="left")
+        upto[unsure] = np.searchsorted(pos, v, side="right")
+    log.debug("screened ROC: %d of %d negatives decided in float64", unsure.size, lower.size)
     return roc_from_positive_counts(pos, below, upto)
