@@ -4,8 +4,8 @@ Runs ``evaluate_methods`` (descriptor pipeline: CMC, ROC, CQC, flip rate) and
 ``evaluate_maps`` (the per-pair cost after a point map: geodesic errors, CQC, flip rate) of
 the library at ``--old-rev`` (exported with ``git archive``) and of this checkout on the same
 pairs, the same descriptors and the same cached geodesic rows, alternating the two ``--repeats``
-times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall, and the lower
-quartile of the single pairs' CPU times, the steadiest figure under load), the
+times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall, and
+the lower quartile of the single pairs' CPU times, the steadiest figure under load), the
 old/new ratio, and whether the written reports (``pairs.csv``, ``summary.csv``, ``summary.md``,
 ``curves.csv``) are byte-identical.
 
@@ -49,8 +49,8 @@ def worker(args) -> None:
     """One timed evaluation with the library found first on ``sys.path`` (``--tree``)."""
     import numpy as np
     from threadpoolctl import threadpool_limits
-
     from torch_awft.correspondence import evaluation_pairs
+
     from torch_awft.eval.report import EvaluationResults, evaluate_maps, evaluate_methods
 
     ds, pairs = _pairs(args)
@@ -125,8 +125,8 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import numpy as np
     import torch
-
     from torch_awft.correspondence import describe_samples, evaluation_pairs
+
     from torch_awft.eval.matching import nearest_neighbours
 
     torch.set_num_threads(1)
