@@ -4,13 +4,14 @@ Runs ``evaluate_methods`` (descriptor pipeline: CMC, ROC, CQC, flip rate) and
 ``evaluate_maps`` (the per-pair cost after a point map: geodesic errors, CQC, flip rate) of
 the library at ``--old-rev`` (exported with ``git archive``) and of this checkout on the same
 pairs, the same descriptors and the same cached geodesic rows, alternating the two ``--repeats``
-times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall), the
+times in fresh processes (one BLAS thread each). Prints seconds per pair (CPU and wall, and
+the lower quartile of the single pairs' CPU times, the steadiest figure under load), the
 old/new ratio, and whether the written reports (``pairs.csv``, ``summary.csv``, ``summary.md``,
 ``curves.csv``) are byte-identical.
 
 The geodesic rows are read into memory before the clock starts (the "geodesics cached" case);
 their loading time is printed separately.  Descriptors are computed once, by this checkout,
-through the bases cache.
+through the bases cache (or read from ``--descriptors``, which keeps them between runs).
 
 Example (FAUST test pairs, the paper's AWFT descriptor)::
 
@@ -48,9 +49,9 @@ def worker(args) -> None:
     """One timed evaluation with the library found first on ``sys.path`` (``--tree``)."""
     import numpy as np
     from threadpoolctl import threadpool_limits
-
     from torch_awft.correspondence import evaluation_pairs
-    from torch_awft.eval.report import evaluate_maps, evaluate_methods
+
+    from torch_awft.eval.report import EvaluationResults, evaluate_maps, evaluate_methods
 
     ds, pairs = _pairs(args)
     used = sorted({i for p in pairs for i in p})
@@ -62,15 +63,24 @@ def worker(args) -> None:
         for p in ps:
             p.geodesic.prefetch(np.concatenate([p.gt, p.gt_sym]))
         geo = time.perf_counter() - t
-        c0, w0 = time.process_time(), time.perf_counter()
         if args.mode == "nn":
-            res = evaluate_methods({args.method: desc}, ps, progress=False)
+            def one(p):
+                return evaluate_methods({args.method: desc}, [p], progress=False).records
         else:
             maps = dict(np.load(args.maps))
-            res = evaluate_maps({args.method: maps}, ps, progress=False)
+
+            def one(p):
+                return evaluate_maps({args.method: maps}, [p], progress=False).records
+        records, per_pair = [], []
+        c0, w0 = time.process_time(), time.perf_counter()
+        for p in ps:  # pair by pair (the serial order), to read the CPU time of each
+            c = time.process_time()
+            records += one(p)
+            per_pair.append(time.process_time() - c)
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    res.write(args.out)
-    print(json.dumps({"cpu": cpu, "wall": wall, "geodesics_s": geo, "n": len(ps)}))
+    EvaluationResults(records).write(args.out)
+    print(json.dumps({"cpu": cpu, "wall": wall, "geodesics_s": geo, "n": len(ps),
+                      "per_pair": per_pair}))
 
 
 def _run(tree: Path, args, mode: str, out: Path, files: dict) -> dict:
@@ -99,13 +109,14 @@ def main(argv=None) -> int:
     ap.add_argument("--geodesic-cache", required=True, help="geodesic cache folder")
     ap.add_argument("--old-rev", default="6e525fd", help="git revision of the old library")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--descriptors", help="npz of this method's descriptors by shape name: "
+                    "read when it holds every shape, else written after describing")
     ap.add_argument("--modes", default="nn,maps", help="nn (descriptors) and/or maps")
     # worker mode (internal)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--tree", help=argparse.SUPPRESS)
     ap.add_argument("--mode", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
-    ap.add_argument("--descriptors", help=argparse.SUPPRESS)
     ap.add_argument("--maps", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -114,8 +125,8 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import numpy as np
     import torch
-
     from torch_awft.correspondence import describe_samples, evaluation_pairs
+
     from torch_awft.eval.matching import nearest_neighbours
 
     torch.set_num_threads(1)
@@ -127,11 +138,21 @@ def main(argv=None) -> int:
     subprocess.run(["tar", "-x", "-C", str(old)], input=arch, check=True)
     ds, pairs = _pairs(args)
     used = sorted({i for p in pairs for i in p})
-    t = time.perf_counter()
-    desc = describe_samples([ds[i] for i in used], [args.method], cache=args.cache,
-                            progress=False)[args.method]
-    print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method {args.method}: "
-          f"described in {time.perf_counter() - t:.1f} s")
+    names = [ds[i].name for i in used]
+    kept = dict(np.load(args.descriptors)) if args.descriptors and Path(
+        args.descriptors).exists() else {}
+    if all(n in kept for n in names):
+        desc = {n: kept[n] for n in names}
+        print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method {args.method}: "
+              f"descriptors read from {args.descriptors}")
+    else:
+        t = time.perf_counter()
+        desc = describe_samples([ds[i] for i in used], [args.method], cache=args.cache,
+                                progress=False)[args.method]
+        print(f"{len(pairs)} {args.dataset} pairs ({len(used)} shapes), method "
+              f"{args.method}: described in {time.perf_counter() - t:.1f} s")
+        if args.descriptors:
+            np.savez(args.descriptors, **{**kept, **desc})
     files = {"desc": str(tmp / "desc.npz"), "maps": str(tmp / "maps.npz")}
     np.savez(files["desc"], **desc)
     seq = [ds[i] if i in used else None for i in range(max(used) + 1)]
@@ -145,6 +166,8 @@ def main(argv=None) -> int:
 
 
 def _compare(args, old: Path, tmp: Path, files: dict) -> int:
+    import numpy as np
+
     status = 0
     for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
         times: dict[str, list[dict]] = {"old": [], "new": []}
@@ -157,10 +180,15 @@ def _compare(args, old: Path, tmp: Path, files: dict) -> int:
         best = {k: min(r["cpu"] for r in v) / n for k, v in times.items()}
         wall = {k: min(r["wall"] for r in v) / n for k, v in times.items()}
         geo = min(r["geodesics_s"] for r in times["new"])
+        # under load the fastest quarter of the single pairs is the steadiest figure
+        quart = {k: float(np.quantile([t for r in v for t in r["per_pair"]], 0.25))
+                 for k, v in times.items()}
         print(f"[{mode}] per pair, best of {args.repeats}: old {best['old']:.4f} s CPU "
               f"({wall['old']:.4f} s wall), new {best['new']:.4f} s CPU ({wall['new']:.4f} s "
               f"wall); old/new = {best['old'] / best['new']:.2f}x CPU, "
-              f"{wall['old'] / wall['new']:.2f}x wall; geodesic rows loaded in {geo:.1f} s; "
+              f"{wall['old'] / wall['new']:.2f}x wall; single pairs, lower quartile of CPU: "
+              f"old {quart['old']:.4f} s, new {quart['new']:.4f} s, "
+              f"{quart['old'] / quart['new']:.2f}x; geodesic rows loaded in {geo:.1f} s; "
               f"reports identical: {same}")
         status |= not same
     return status

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._validation import Options, validate
 from torch_awft.eval.geodesics import GeodesicLookup, as_geodesic
-from torch_awft.eval.matching.curves import RocCurve, roc_from_distances, roc_from_histograms
+from torch_awft.eval.matching.curves import (
+    RocCurve,
+    roc_from_distances,
+    roc_from_histograms,
+    roc_from_positive_counts,
+)
 from torch_awft.eval.matching.inputs import _block_rows, _pair, _queries
 from torch_awft.eval.matching.neighbours import _ranks_in_block, _Screen
 from torch_awft.spectral.neighbours import squared_distances
@@ -40,6 +46,26 @@ _SCREEN_ELEMENTS = 1 << 20  # float32 elements per screened block (4 MB)
 _SCREEN_MAX_OPEN = 4
 
 
+class _OnDemand:
+    """A dataclass field that may be given as a zero-argument callable: computed on first
+    read, then kept (the float64 negative distances, which the screened ROC does not need)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = "_" + name
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return None  # the field's default
+        value = obj.__dict__[self.slot]
+        if callable(value):
+            value = value()
+            obj.__dict__[self.slot] = value
+        return value
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj.__dict__[self.slot] = value
+
+
 @dataclass(frozen=True)
 class MatchStatistics:
     """What one blocked pass over the descriptor distances yields (see :func:`match_statistics`).
@@ -57,7 +83,8 @@ class MatchStatistics:
     d_pos, d_pos_mirror : ndarray of shape (q,), float64 (or None)
         Descriptor distances of (x, π(x)) and (x, s_Y(π(x))).
     d_neg, d_neg_sym : ndarray of shape (q, k), float64, or None
-        Sampled negative distances (exact / symmetric negative set).
+        Sampled negative distances (exact / symmetric negative set); on the float32-screened
+        path computed on first access (the ROC is decided without them).
     neg_targets, neg_targets_sym : ndarray of shape (q, k), int64, or None
         The sampled negative target vertices behind ``d_neg`` / ``d_neg_sym`` (read-only:
         the same seeded draw is shared by later calls with the same ground truth).
@@ -78,8 +105,8 @@ class MatchStatistics:
     ranks_mirror: NDArray[np.int64] | None
     d_pos: NDArray[np.float64]
     d_pos_mirror: NDArray[np.float64] | None
-    d_neg: NDArray[np.float64] | None = None
-    d_neg_sym: NDArray[np.float64] | None = None
+    d_neg: NDArray[np.float64] | None = _OnDemand()
+    d_neg_sym: NDArray[np.float64] | None = _OnDemand()
     neg_targets: NDArray[np.int64] | None = None
     neg_targets_sym: NDArray[np.int64] | None = None
     hist_edges: NDArray[np.float64] | None = None
@@ -101,10 +128,15 @@ class MatchStatistics:
         return np.minimum(self.ranks, self.ranks_mirror)
 
     def roc(self, symmetric: bool = False) -> RocCurve:
-        """The ROC curve from the stored distances or histograms."""
+        """The ROC curve from the stored distances or histograms; where the float32 screen
+        decided the sampled negatives, the corners of that curve
+        (:func:`~torch_awft.eval.matching.roc_from_positive_counts`)."""
         if symmetric and self.gt_sym is None:
             raise ValueError("the symmetric ROC needs gt_sym")
-        if self.negatives == "sampled":
+        screened = self.extra.get("roc")
+        if self.negatives == "sampled" and screened is not None:
+            r = screened[symmetric]
+        elif self.negatives == "sampled":
             if symmetric:
                 distinct = self.gt_sym != self.gt
                 pos = np.concatenate([self.d_pos, self.d_pos_mirror[distinct]])
@@ -286,6 +318,11 @@ def match_statistics(
     d_pos = np.empty(nq, dtype=np.float64)
     ranks_m = np.empty(nq, dtype=np.int64) if s is not None else None
     d_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
+    # squared positive distances, and the bins of the screen's bounds on the negative ones
+    sq_pos = np.empty(nq, dtype=np.float64)
+    sq_pos_m = np.empty(nq, dtype=np.float64) if s is not None else None
+    bounds = {k: (np.empty(a.shape, np.int32), np.empty(a.shape, np.int32))
+              for k, a in (("neg", neg_idx), ("neg_sym", neg_idx_sym)) if a is not None}
     d_neg = np.empty(neg_idx.shape) if neg_idx is not None else None
     d_neg_s = np.empty(neg_idx_sym.shape) if neg_idx_sym is not None else None
     hist: dict[str, NDArray[np.int64]] = {}
@@ -304,7 +341,9 @@ def match_statistics(
     # 1e-5 of the norms), which the first block shows by how many entries it had to open
     screen = None
     if negatives != "all":
-        screen = _Screen(x, y, np.einsum("ij,ij->i", x, x), ysq)
+        xsq = np.einsum("ij,ij->i", x, x)
+        screen = _Screen(x, y, xsq, ysq)
+        grid = _Grid((np.sqrt(xsq.max()) + np.sqrt(ysq.max())) ** 2)
         b = _block_rows(m, chunk_size, _SCREEN_ELEMENTS)
     lo = 0
     while lo < nq:
@@ -321,12 +360,15 @@ def match_statistics(
                           screen.opened, e.size)
                 screen = None
                 continue
-            matches[sl], ranks[sl], d_pos[sl] = mb, rb, np.sqrt(dt)
+            matches[sl], ranks[sl], d_pos[sl], sq_pos[sl] = mb, rb, np.sqrt(dt), dt
             if s is not None:
-                ranks_m[sl], d_pos_m[sl] = rbs, np.sqrt(dts)
-            for dn, idx in ((d_neg, neg_idx), (d_neg_s, neg_idx_sym)):
-                if dn is not None:
-                    dn[sl] = np.sqrt(screen.exact_rows(qb, idx[sl]))
+                ranks_m[sl], d_pos_m[sl], sq_pos_m[sl] = rbs, np.sqrt(dts), dts
+            for name, idx in (("neg", neg_idx), ("neg_sym", neg_idx_sym)):
+                if idx is not None:
+                    value, width = screen.estimates(e, qb, idx[sl])
+                    width += 2.0**-48 * np.abs(value)
+                    bounds[name][0][sl] = grid.bin(value - width)
+                    bounds[name][1][sl] = grid.bin(value + width)
             lo = sl.stop
             continue
         sl = slice(lo, min(lo + _block_rows(m, chunk_size), nq))
@@ -364,6 +406,17 @@ def match_statistics(
                     bins[rows[distinct], sb[distinct]], minlength=n_bins
                 )
 
+    extra: dict[str, Any] = {}
+    if screen is not None and negatives == "sampled":
+        extra["roc"] = {False: _screened_roc(sq_pos, bounds["neg"], neg_idx, q, screen, grid)}
+        d_neg = partial(_negative_distances, screen, q, neg_idx)
+        if s is not None:
+            distinct = s != g
+            extra["roc"][True] = _screened_roc(
+                np.concatenate([sq_pos, sq_pos_m[distinct]]), bounds["neg_sym"], neg_idx_sym,
+                q, screen, grid)
+            d_neg_s = partial(_negative_distances, screen, q, neg_idx_sym)
+
     return MatchStatistics(
         queries=q,
         gt=g,
@@ -386,4 +439,66 @@ def match_statistics(
         n_negatives=n_negatives if negatives == "sampled" else None,
         exclude_radius=exclude_radius,
         n_targets=m,
+        extra=extra,
     )
+
+
+def _negative_distances(screen: _Screen, q: NDArray[np.int64],
+                        idx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """float64 distances of each query ``q[r]`` to its sampled negatives ``idx[r]``, ``(q, k)``
+    (the bits of the float64 block path, see
+    :func:`~torch_awft.spectral.neighbours.paired_squared_distances`)."""
+    return np.sqrt(screen.exact_rows(q, idx))
+
+
+class _Grid:
+    """Uniform bins of squared distances on [0, ``upper``]: a monotone bin index (float32
+    rounding, scaling and truncation are all monotone, which is all the screened ROC needs),
+    below 0 and above ``upper`` clipped into bins of their own."""
+
+    BINS = 1 << 20
+
+    def __init__(self, upper: float) -> None:
+        self.scale = np.float32(self.BINS / upper if upper > 1e-30 else 1.0)
+
+    def bin(self, d2: NDArray[np.float64]) -> NDArray[np.int32]:
+        """Bin index in [0, BINS + 2] of each squared distance."""
+        t = d2.astype(np.float32) * self.scale
+        return np.clip(t, -1, self.BINS + 1, out=t).astype(np.int32) + 1
+
+
+def _screened_roc(
+    sq_pos: NDArray[np.float64],
+    bounds: tuple[NDArray[np.int32], NDArray[np.int32]],
+    idx: NDArray[np.int64],
+    q: NDArray[np.int64],
+    screen: _Screen,
+    grid: _Grid,
+) -> RocCurve:
+    """The ROC of the float64 distances (corners, :func:`roc_from_positive_counts`) from the
+    exact squared positive distances ``(p,)`` and the bins ``(q, k)`` of the lower and upper
+    bounds of the negative ones that the screen gives.
+
+    The bounds are the estimate ± its error half-width, widened by 2⁻⁴⁸ of the estimate. A
+    negative whose bins from lower to upper bound hold no positive is placed among the
+    positives by them: its float64 distance lies between the bounds, so on the same side of
+    each positive, and more than 2⁻⁴⁸ relative from it, more than the rounding of a square
+    root can close, so no tie is lost. The others (a few percent) are computed in float64 and
+    placed by value.
+    """
+    psq = np.sort(sq_pos)
+    pos = np.sqrt(psq)  # non-decreasing, the values roc_from_distances sorts
+    lower, upper = bounds[0].ravel(), bounds[1].ravel()
+    # counts[b] = #{positives in bins < b}: those lie below any distance of bin b
+    counts = np.zeros(grid.BINS + 4, dtype=np.int32)
+    np.cumsum(np.bincount(grid.bin(psq), minlength=grid.BINS + 3), out=counts[1:])
+    below = counts[lower].astype(np.int64)
+    unsure = np.flatnonzero(counts[upper + 1] != below)
+    upto = below.copy()
+    k = idx.shape[1]
+    if unsure.size:
+        v = np.sqrt(screen.exact(q[unsure // k], idx.ravel()[unsure]))
+        below[unsure] = np.searchsorted(pos, v, side="left")
+        upto[unsure] = np.searchsorted(pos, v, side="right")
+    log.debug("screened ROC: %d of %d negatives decided in float64", unsure.size, lower.size)
+    return roc_from_positive_counts(pos, below, upto)
