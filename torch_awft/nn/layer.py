@@ -144,6 +144,11 @@ class BatchedBases:
     def select(self, operators: Sequence[OperatorLike]) -> BatchedBases:
         """Only the given operators, in the given order (repeats allowed)."""
         idx = _find_operators(self.configs, [_canon(o) for o in operators])
+        if _is_run(idx):  # a contiguous run (the common "all, in order"): views, no copy
+            o0, n_sel = idx[0], len(idx)
+            return replace(self, evecs=self.evecs.narrow(1, o0, n_sel),
+                           evals=self.evals.narrow(1, o0, n_sel),
+                           configs=list(self.configs[o0:o0 + n_sel]))
         it = torch.as_tensor(idx, device=self.evecs.device)
         return replace(
             self,
@@ -159,9 +164,9 @@ class BatchedBases:
         return replace(self, evecs=self.evecs[..., :k], evals=self.evals[..., :k])
 
 
-def _unique(items: Sequence[Any]) -> list[Any]:
-    """``items`` without repeats, in order of first appearance."""
-    return list(dict.fromkeys(items))
+def _is_run(idx: Sequence[int]) -> bool:
+    """Whether ``idx`` is ``i, i+1, ..., i+n-1`` (n ≥ 1), i.e. selectable by a view."""
+    return len(idx) > 0 and list(idx) == list(range(idx[0], idx[0] + len(idx)))
 
 
 def collate_bases(
@@ -491,20 +496,40 @@ class AWFTLayer(nn.Module):
 
     # -- forward ---------------------------------------------------------------------------
 
+    def _operator_plan(
+        self, configs: Sequence[OperatorConfig]
+    ) -> tuple[list[int], list[int] | None]:
+        """Which operators of the bases to compute, and how the output slots map to them.
+
+        Returns ``(computed, slots)``: the positions in ``configs`` of the distinct operators
+        of :attr:`operators`, ascending (so that "all, in any order" is a view of the bases,
+        not a copy of their (O, N, K) eigenvectors), and for each output operator slot its
+        index in ``computed`` (``None`` when that is the identity: no channel copy needed).
+        """
+        if self.operators is None:
+            return list(range(len(configs))), None
+        where = _find_operators(configs, self.operators)
+        computed = sorted(set(where))
+        slots = [computed.index(i) for i in where]
+        return computed, None if slots == list(range(len(computed))) else slots
+
     def _resolve_bases(
         self,
         bases: SpectralBases | BatchedBases,
         device: torch.device,
         dtype: torch.dtype,
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool]:
-        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask`` and the configs.
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool,
+               list[int] | None]:
+        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask``, the configs and the slots.
 
-        With ``operators`` set, each distinct operator is selected once (in order of first
-        appearance); :meth:`forward` copies the channels of repeated ones.
+        With ``operators`` set, each distinct operator is selected once (in the bases' order,
+        see :meth:`_operator_plan`); :meth:`forward` maps the channels to the output slots.
         """
         if isinstance(bases, SpectralBases):
-            if self.operators is not None:
-                bases = bases.select([(o.alpha, o.theta) for o in _unique(self.operators)])
+            computed, slots = self._operator_plan(bases.configs)
+            if computed != list(range(len(bases.configs))):
+                bases = bases.select([(bases.configs[i].alpha, bases.configs[i].theta)
+                                      for i in computed])
             if self.n_eig is not None:
                 bases = bases.truncate(self.n_eig)
             evecs = _read_tensor(np.ascontiguousarray(bases.evecs), dtype=dtype, device=device)
@@ -512,10 +537,11 @@ class AWFTLayer(nn.Module):
             mass = _read_tensor(bases.mass, dtype=dtype, device=device)
             area = torch.as_tensor([float(bases.area)], dtype=torch.float64, device=device)
             configs = [canonical_config(c.alpha, c.theta) for c in bases.configs]
-            return evecs[None], evals[None], mass[None], area, None, configs, True
+            return evecs[None], evals[None], mass[None], area, None, configs, True, slots
         if isinstance(bases, BatchedBases):
-            if self.operators is not None:
-                bases = bases.select(_unique(self.operators))
+            computed, slots = self._operator_plan(bases.configs)
+            if computed != list(range(bases.n_operators)):
+                bases = bases.select([bases.configs[i] for i in computed])
             if self.n_eig is not None:
                 bases = bases.truncate(self.n_eig)
             bases = bases.to(device, dtype)
@@ -527,6 +553,7 @@ class AWFTLayer(nn.Module):
                 bases.mask,
                 list(bases.configs),
                 False,
+                slots,
             )
         raise TypeError(
             f"AWFTLayer: bases must be SpectralBases or BatchedBases, got {type(bases).__name__}"
@@ -569,7 +596,7 @@ class AWFTLayer(nn.Module):
             )
         unbatched = f.ndim == 2
         fb = f[None] if unbatched else f
-        evecs, evals, mass, area, bmask, configs, single = self._resolve_bases(
+        evecs, evals, mass, area, bmask, configs, single, slot_list = self._resolve_bases(
             bases, fb.device, fb.dtype
         )
         bsz, n_f = fb.shape[0], fb.shape[-1]
@@ -599,12 +626,12 @@ class AWFTLayer(nn.Module):
             mask = mask.expand(bsz, -1)
             bmask = mask if bmask is None else bmask & mask
         # a repeated operator (the authors' layout has the isotropic block twice) is computed
-        # once and its channels are copied: the per-channel normalisation commutes with that
+        # once and its channels are copied, and operators are computed in the bases' order and
+        # their channels put in the output order: the per-channel normalisation commutes
         slots = None
-        if self.operators is not None and len(configs) < len(self.operators):
-            first = _unique(self.operators)
-            slots = torch.as_tensor([first.index(o) for o in self.operators], device=fb.device)
-            configs = [configs[i] for i in slots.tolist()]
+        if slot_list is not None:
+            slots = torch.as_tensor(slot_list, device=fb.device)
+            configs = [configs[i] for i in slot_list]
         self._seen_configs = configs
         self._seen_n_functions = n_f
         self._seen_k = int(evecs.shape[-1])

@@ -91,14 +91,17 @@ def _safe_sqrt(x: Tensor) -> tuple[Tensor, Tensor]:
 
 
 def _flush_subnormal(x: Tensor, dtype: torch.dtype) -> Tensor:
-    """Cast to ``dtype`` with values below its smallest normal number set to 0.
+    """Cast to ``dtype`` with the values that are subnormal there set to 0.
 
     The window rows hold ĝ_k Φ_jk / c_j, which reach 1e-50 and below for large τ·S·λ_k; in
     float32 these become subnormal numbers, which are harmless for the result but make the
-    matmul several times slower on x86 CPUs.
+    matmul several times slower on x86 CPUs. One pass after the cast (``hardshrink`` with the
+    largest subnormal as threshold zeroes exactly ``|x| < tiny``); a value just below ``tiny``
+    that the cast rounds up to ``tiny`` is kept, a difference of one float32 round-off.
     """
-    tiny = torch.finfo(dtype).tiny
-    return torch.where(x.abs() < tiny, torch.zeros_like(x), x).to(dtype)
+    info = torch.finfo(dtype)
+    largest_subnormal = info.tiny * (1.0 - info.eps)  # exact in double for every float dtype
+    return torch.nn.functional.hardshrink(x.to(dtype), largest_subnormal)
 
 
 def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
@@ -318,7 +321,8 @@ def modulation_matrices(
         for s in range(0, n, rows):
             phi = phis[:, :, s : s + rows]  # (g, O, n, K)
             x = phi[:, :, :, None, :] * afs[:, None, s : s + rows, :, None]  # (g, O, n, F, K)
-            acc = acc + phi.transpose(-1, -2) @ x.reshape(g, o, phi.shape[2], nf * k)
+            # accumulated in place: no fresh (g, O, K, F·K) sum per chunk
+            acc.add_(phi.transpose(-1, -2) @ x.reshape(g, o, phi.shape[2], nf * k))
         groups.append(acc)
     acc = torch.cat(groups) if len(groups) > 1 else groups[0]  # (B, O, K, F*K)
     if flat:
@@ -389,14 +393,15 @@ def _windowed_rhs(cflat: Tensor, window: Tensor) -> tuple[Tensor, Tensor]:
     b, o, k, fk = cflat.shape
     t = window.shape[2]
     nf = fk // k
-    rhs = (
-        window.to(torch.float64).transpose(-1, -2)[..., None]
-        * cflat.to(torch.float64)[:, :, :, None, :]
-    )  # (B, O, K, T, F*K)
-    rhs = rhs.reshape(b, o, k, t, nf, k)
-    m = rhs.detach().abs().amax(dim=(2, 5))  # (B, O, T, F)
+    c64 = cflat.to(torch.float64)
+    w64 = window.to(torch.float64)
+    # m = max_{k,l} |ĝ_k C_kl| = max_k |ĝ_k| max_l |C_kl| exactly (rounding is monotone), from
+    # the (B, O, K, F) row maxima instead of a pass over the T-times larger product
+    row_max = c64.detach().abs().reshape(b, o, k, nf, k).amax(-1)  # (B, O, K, F)
+    m = (w64.detach().abs()[..., None] * row_max[:, :, None]).amax(3)  # (B, O, T, F)
     m = torch.where(m > 0, m, torch.ones_like(m))
-    rhs = rhs / m[:, :, None, :, :, None]
+    rhs = w64.transpose(-1, -2)[..., None] * c64[:, :, :, None, :]  # (B, O, K, T, F*K)
+    rhs = rhs.reshape(b, o, k, t, nf, k) / m[:, :, None, :, :, None]
     return _flush_subnormal(rhs, cflat.dtype).reshape(b, o, k, t * fk), m
 
 
@@ -425,7 +430,6 @@ def _coefficient_blocks(
     b, o, n, k = evecs.shape
     t = window.shape[2]
     nf = cflat.shape[-1] // k
-    rhs, m = _windowed_rhs(cflat, window)
     group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size)
     valid = _valid_lengths(mask, b, n)
 
@@ -437,7 +441,9 @@ def _coefficient_blocks(
     out = []
     for b0 in range(0, b, group):
         sl = slice(b0, b0 + group)
-        args = (window[sl], rho[sl], rhs[sl], m[sl])
+        # one group's right-hand side at a time: its float64 temporaries stay cache-sized
+        rhs, m = _windowed_rhs(cflat[sl], window[sl])
+        args = (window[sl], rho[sl], rhs, m)
         end = max(valid[sl])
         parts = []
         for s0 in range(0, end, rows):
