@@ -1,17 +1,27 @@
 """AWFTLayer benchmark: the paper's 100-channel descriptor from cached bases.
 
-Side by side in one run: the layer (float32/float64, forward and forward+backward, one
-6890-vertex shape and a padded batch of 8) and the naive N×N formulation of the authors' code
-(spec §10, one (τ, operator) block, extrapolated to all 20 blocks), with seconds, peak memory
-(each variant in a fresh process: max RSS) and achieved GFLOP/s next to the measured matmul
-peak of this machine.
+Each variant (float32/float64; one 6890-vertex shape and a padded batch of 8; forward, and
+the backward pass with respect to the input functions) runs in a fresh process (peak memory:
+max RSS) and every repetition is framed by two matmul-peak probes (2000² products) in that
+process, so each forward and backward time is a fraction of the peak measured next to it;
+the table gives the median and the range over the repetitions (this machine is shared and
+noisy). The naive N×N formulation of the authors' code (spec §10, one (τ, operator) block,
+extrapolated to all 20 blocks) runs alongside.
 
     python benchmarks/layer.py [--threads 2] [--repeats 3]
     python benchmarks/layer.py --interleaved [--repeats 3]   # B=1 vs B=8 per shape, one process
 
+Flops: the forward's two products (modulation ``Φᵀ[a∘f ∘ Φ]`` and coefficients
+``Φ_chunk · [ĝ C]``) over the 10 nominal operator slots (the layer computes the repeated
+isotropic slot once: 9 operators). The backward with respect to ``f`` needs one product of
+the same size per forward product (the gradient of the operand that depends on f; the
+eigenvectors need none), so it is counted as the forward's flops again. B = 8 backward runs
+with ``checkpoint=True`` (the chunk products are recomputed, not counted), since keeping
+every chunk for the backward takes ~6 GB at B = 8.
+
 ``--interleaved`` alternates a matmul-peak probe, a B=1 and a B=8 forward (float32) in one
 process, round after round, so that the per-shape ratio and each round's % of peak are
-measured under the same load (this machine is shared and noisy).
+measured under the same load.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import resource
 import statistics
 import time
@@ -54,6 +65,12 @@ def flops(batch=1):
     return batch * (modulation + coefficients)
 
 
+def _peak_probe(x: torch.Tensor, tries: int = 3) -> float:
+    """Best of ``tries`` 2000² products, GFLOP/s."""
+    n = x.shape[0]
+    return 2 * n**3 / min(_timed(lambda: x @ x) for _ in range(tries)) / 1e9
+
+
 def _variant(name, dtype, batch, backward, threads, repeats, q):
     torch.set_num_threads(threads)
     from torch_awft.nn.descriptors import preset_layer
@@ -62,19 +79,35 @@ def _variant(name, dtype, batch, backward, threads, repeats, q):
     dt = getattr(torch, dtype)
     b = fake_bases()
     layer = preset_layer("paper-awft").to(dt)
+    layer.checkpoint = backward and batch > 1
     f = torch.randn(batch, N, F, dtype=dt, requires_grad=backward)
     bb = collate_bases([b] * batch, dtype=dt) if batch > 1 else b
-    times = []
+    x = torch.randn(2000, 2000, dtype=dt)
+    x @ x
+    fwd, bwd, peaks = [], [], []
     for _ in range(repeats):
+        before = _peak_probe(x)
         t = time.perf_counter()
         out = layer(f if batch > 1 else f[0], bb)
+        fwd.append(time.perf_counter() - t)
+        channels = int(out.shape[-1])
         if backward:
-            out.sum().backward()
-        times.append(time.perf_counter() - t)
+            loss = out.sum()
+            t = time.perf_counter()
+            loss.backward()
+            bwd.append(time.perf_counter() - t)
+            f.grad = None
+        del out
+        peaks.append((before + _peak_probe(x)) / 2)
+
+    def pct(ts):
+        return [100 * flops(batch) / s / 1e9 / p for s, p in zip(ts, peaks, strict=True)]
+
     q.put({"variant": name, "dtype": dtype, "batch": batch, "backward": backward,
-           "median_s": statistics.median(times), "all_s": [round(x, 3) for x in times],
+           "checkpoint": layer.checkpoint, "fwd_s": fwd, "bwd_s": bwd, "peak_gflops": peaks,
+           "fwd_pct": pct(fwd), "bwd_pct": pct(bwd) if backward else [],
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-           "channels": int(out.shape[-1])})
+           "channels": channels})
 
 
 def _naive(dtype, threads, q):
@@ -99,14 +132,6 @@ def _naive(dtype, threads, q):
     q.put({"variant": "naive N×N, one block", "dtype": dtype, "batch": 1, "backward": False,
            "median_s": dt_s, "extrapolated_100ch_s": dt_s * SLOTS * T,
            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
-
-
-def matmul_peak(dtype, threads, n=2000, repeats=5):
-    torch.set_num_threads(threads)
-    x = torch.randn(n, n, dtype=getattr(torch, dtype))
-    x @ x
-    best = min(_timed(lambda: x @ x) for _ in range(repeats))
-    return 2 * n**3 / best / 1e9
 
 
 def _timed(fn):
@@ -147,40 +172,55 @@ def interleaved(threads: int, repeats: int, batch: int = 8) -> None:
               f"| {t8 / t1:.2f} |", flush=True)
 
 
+def _spread(values, fmt) -> str:
+    """``median (min–max)`` of a list, each number formatted with ``fmt``."""
+    if not values:
+        return "-"
+    med = statistics.median(values)
+    return f"{med:{fmt}} ({min(values):{fmt}}–{max(values):{fmt}})"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--interleaved", action="store_true",
                     help="B=1 vs B=8 float32 forward, alternated in one process")
+    ap.add_argument("--dtypes", default="float32,float64")
+    ap.add_argument("--no-naive", action="store_true", help="skip the naive N×N reference")
     args = ap.parse_args()
     if args.interleaved:
         interleaved(args.threads, args.repeats)
         return
-    peak = {d: matmul_peak(d, args.threads) for d in ("float32", "float64")}
-    print(json.dumps({"matmul_2000_gflops": peak, "threads": args.threads}), flush=True)
+    print(json.dumps({"threads": args.threads, "repeats": args.repeats,
+                      "loadavg": os.getloadavg()}), flush=True)
     rows = []
-    for dtype in ("float32", "float64"):
-        for batch, backward in ((1, False), (1, True), (8, False)):
+    for dtype in args.dtypes.split(","):
+        for batch, backward in ((1, False), (1, True), (8, False), (8, True)):
             name = f"layer B={batch}" + (" fwd+bwd" if backward else " fwd")
             r = run_in_process(_variant, name, dtype, batch, backward, args.threads, args.repeats)
-            r["gflops"] = flops(batch) * (3 if backward else 1) / r["median_s"] / 1e9
-            r["pct_peak"] = 100 * r["gflops"] / peak[dtype]
             rows.append(r)
             print(json.dumps(r), flush=True)
-        r = run_in_process(_naive, dtype, args.threads)
-        rows.append(r)
-        print(json.dumps(r), flush=True)
-    print(f"\nmatmul peak (2000², {args.threads} threads): float32 {peak['float32']:.0f}, "
-          f"float64 {peak['float64']:.0f} GFLOP/s; descriptor ≈ {flops() / 1e9:.0f} GFLOP")
-    print("| variant | dtype | s (median) | GFLOP/s | % of matmul peak | peak RSS MB |")
-    print("|---|---|---:|---:|---:|---:|")
+        if not args.no_naive:
+            r = run_in_process(_naive, dtype, args.threads)
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    print(f"\n{args.threads} threads, {args.repeats} repetitions, load average at the end "
+          f"{os.getloadavg()[0]:.1f}; descriptor ≈ {flops() / 1e9:.0f} GFLOP per shape and pass; "
+          "median (min–max) over the repetitions")
+    print("| variant | dtype | forward s | forward % of peak | backward s | backward % of peak "
+          "| matmul peak GFLOP/s | peak RSS MB |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        s = r.get("extrapolated_100ch_s")
-        sec = f"{r['median_s']:.3f}" + (f" (×20 blocks ≈ {s:.1f})" if s else "")
-        gf = f"{r['gflops']:.0f}" if "gflops" in r else "-"
-        pc = f"{r['pct_peak']:.0f}%" if "pct_peak" in r else "-"
-        print(f"| {r['variant']} | {r['dtype']} | {sec} | {gf} | {pc} | {r['peak_rss_mb']:.0f} |")
+        if "fwd_s" not in r:  # naive
+            s = r["median_s"]
+            print(f"| {r['variant']} | {r['dtype']} | {s:.3f} (×20 blocks ≈ "
+                  f"{r['extrapolated_100ch_s']:.1f}) | - | - | - | - | {r['peak_rss_mb']:.0f} |")
+            continue
+        bwd = _spread(r["bwd_s"], ".3f") + (" (ckpt)" if r["checkpoint"] else "")
+        print(f"| {r['variant']} | {r['dtype']} | {_spread(r['fwd_s'], '.3f')} "
+              f"| {_spread(r['fwd_pct'], '.0f')} | {bwd} | {_spread(r['bwd_pct'], '.0f')} "
+              f"| {_spread(r['peak_gflops'], '.0f')} | {r['peak_rss_mb']:.0f} |")
 
 
 if __name__ == "__main__":

@@ -330,7 +330,8 @@ class AWFTLayer(nn.Module):
     chunk_size : int, optional
         Vertices per chunk (default: from ``max_chunk_elements``).
     max_chunk_elements : int
-        Bound on the elements of each chunk's largest temporary.
+        Bound on each chunk's largest temporary, in float64 elements (8 bytes: a float32
+        temporary holds twice as many).
     checkpoint : bool, default False
         Recompute chunks during backward instead of storing them.
     window_norm : bool, default True

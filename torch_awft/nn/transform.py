@@ -65,8 +65,10 @@ __all__ = [
     "vertex_scales",
 ]
 
-#: Default bound on the elements of the largest per-chunk temporary (32 MB in float64; larger
-#: chunks were slower on CPU, each one being a fresh allocation).
+#: Default bound on the largest per-chunk temporary, counted in float64 elements: 32 MB, i.e.
+#: 2²² float64 or 2²³ float32 elements. On a 2-core CPU, float32 chunks of that size (466-row
+#: (K × T·F·K) products) ran the batched forward at 59% of the matmul peak against 44% with
+#: half of it; larger ones fall out of the cache.
 DEFAULT_CHUNK_ELEMENTS = 2**22
 
 #: Options of the functional transforms (and of :class:`~torch_awft.nn.layer.AWFTLayer`).
@@ -108,28 +110,22 @@ def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
     return int(max(1, min(n, max_elements // max(1, per_vertex))))
 
 
-#: Fewest vertices per chunk before the batch is split instead: a chunk matmul with fewer
-#: rows than this runs far below the machine's matmul peak (B=8 with 26-row chunks ran at 25%
-#: of peak against 53% for one shape with 209-row chunks).
-MIN_CHUNK_ROWS = 192
-
-
 def _chunk_plan(
-    b: int, n: int, per_vertex: int, max_elements: int, chunk_size: int | None
+    b: int, n: int, per_vertex: int, max_elements: int, chunk_size: int | None, itemsize: int
 ) -> tuple[int, int]:
-    """``(shapes per group, vertices per chunk)`` keeping a temporary under ``max_elements``.
+    """``(shapes per group, vertices per chunk)`` keeping a temporary within ``max_elements``.
 
-    ``per_vertex`` counts the temporary's elements per vertex of one shape. The batch is
-    split into groups only when the whole batch would force chunks below
-    :data:`MIN_CHUNK_ROWS`; an explicit ``chunk_size`` keeps the whole batch together.
+    ``per_vertex`` counts the temporary's elements per vertex of one shape and ``max_elements``
+    float64 elements (a working dtype of ``itemsize`` bytes may hold ``8 / itemsize`` times
+    as many). Every shape gets the chunk it would get alone, so a batch runs matmuls of the
+    single-shape size (and the same vertex chunks): shapes are grouped only as far as whole
+    shapes fit. An explicit ``chunk_size`` keeps the whole batch together.
     """
     if chunk_size is not None:
         return b, int(chunk_size)
-    rows = _default_chunk(n, b * per_vertex, max_elements)
-    if rows >= min(n, MIN_CHUNK_ROWS) or b == 1:
-        return b, rows
-    group = max(1, max_elements // max(1, per_vertex * min(n, MIN_CHUNK_ROWS)))
-    return group, _default_chunk(n, group * per_vertex, max_elements)
+    bound = max(1, max_elements * 8 // itemsize)
+    rows = _default_chunk(n, per_vertex, bound)
+    return int(min(b, max(1, bound // max(1, per_vertex * rows)))), rows
 
 
 def _valid_lengths(mask: Tensor | None, b: int, n: int) -> list[int]:
@@ -302,6 +298,8 @@ def modulation_matrices(
     chunk_size : int, optional
         Vertices per chunk (default: bounded by ``max_chunk_elements`` for the (B,O,n,F,K)
         temporary).
+    max_chunk_elements : int
+        Bound on that temporary, in float64 elements (8 bytes; twice as many in float32).
     flat : bool
         Return the layout (B, O, K, F·K) with ``[k, f*K + l] = C_f[k, l]`` (used internally).
 
@@ -312,7 +310,8 @@ def modulation_matrices(
     b, o, n, k = evecs.shape
     nf = f.shape[-1]
     af = mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype)  # (B, N, F)
-    group, rows = _chunk_plan(b, n, o * nf * k, max_chunk_elements, chunk_size)
+    group, rows = _chunk_plan(b, n, o * nf * k, max_chunk_elements, chunk_size,
+                              evecs.element_size())
     groups = []
     for b0 in range(0, b, group):
         phis, afs = evecs[b0 : b0 + group], af[b0 : b0 + group]
@@ -430,7 +429,8 @@ def _coefficient_blocks(
     b, o, n, k = evecs.shape
     t = window.shape[2]
     nf = cflat.shape[-1] // k
-    group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size)
+    group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size,
+                              evecs.element_size())
     valid = _valid_lengths(mask, b, n)
 
     def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor) -> Tensor:
@@ -540,6 +540,9 @@ def awft_coefficients(
         A precomputed window ĝ (e.g. a learnable one); overrides ``taus``.
     chunk_size : int, optional
         Vertices per chunk (default from ``max_chunk_elements``).
+    max_chunk_elements : int
+        Bound on each chunk's largest temporary, in float64 elements (8 bytes: a float32
+        temporary holds twice as many); each shape of a batch gets the chunk it would get alone.
     checkpoint : bool
         Recompute each chunk in the backward pass instead of storing it (bounded memory when
         differentiating).
