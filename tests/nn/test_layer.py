@@ -229,6 +229,25 @@ def test_extra_mask_argument(bases, funcs):
     np.testing.assert_allclose(out.norm(dim=0).numpy(), 1.0, atol=1e-12)
 
 
+def test_operators_in_any_order_match_the_bases_order(bases, funcs):
+    # the distinct operators are computed in the bases' order (a view of the eigenvectors, no
+    # copy) and their channels put in the requested order, repeats included
+    taus = scales(bases)
+    f = torch.as_tensor(np.stack([funcs, funcs]), dtype=torch.float64)
+    bb = collate_bases([bases, make_bases(3)], dtype=torch.float64)
+    whole = AWFTLayer(taus)(f, bb)
+    t, o, nf = len(taus), len(CONFIGS), funcs.shape[1]
+    for order in ([2, 1, 0], [2, 0, 2], [1, 2]):
+        part = AWFTLayer(taus, operators=[CONFIGS[i] for i in order])(f, bb)
+        expect = whole.reshape(2, -1, t, o, nf)[:, :, :, order].reshape(2, -1, t * len(order) * nf)
+        np.testing.assert_allclose(part.numpy(), expect.numpy(), rtol=0, atol=1e-13)
+        one = AWFTLayer(taus, operators=[CONFIGS[i] for i in order])(f[0], bases)
+        np.testing.assert_allclose(one.numpy(), expect[0].numpy(), rtol=0, atol=1e-13)
+    run = bb.select(CONFIGS[1:])
+    assert run.evecs.data_ptr() == bb.evecs[:, 1].data_ptr() and run.configs == CONFIGS[1:]
+    assert bb.select(CONFIGS).evecs.data_ptr() == bb.evecs.data_ptr()
+
+
 def test_collate_select_truncate(bases):
     flipped = SpectralBases(
         bases.mass, bases.area, bases.configs[::-1], bases.evals[::-1], bases.evecs[::-1]

@@ -10,6 +10,9 @@ import scipy.linalg
 import torch
 
 from torch_awft.nn.transform import (
+    DEFAULT_CHUNK_ELEMENTS,
+    _chunk_plan,
+    _flush_subnormal,
     awft_coefficients,
     channel_labels,
     heat_window,
@@ -313,6 +316,31 @@ def test_chunked_equals_unchunked(shape, dtype):
     s_chunk = awft_coefficients(*args, chunk_size=7)
     np.testing.assert_allclose(
         s_chunk.numpy(), s_full.numpy(), atol=tol * s_full.abs().max().item()
+    )
+
+
+def test_chunk_plan_gives_each_shape_of_a_batch_its_own_chunk():
+    pv = 9 * 2 * 5 * 200  # the paper descriptor's (O, T, F, K) temporary per vertex
+    bound = DEFAULT_CHUNK_ELEMENTS
+    group, rows = _chunk_plan(1, 6890, pv, bound, None, 4)
+    assert group == 1 and rows == bound * 2 // pv  # float32: twice the float64 rows
+    assert _chunk_plan(1, 6890, pv, bound, None, 8) == (1, bound // pv)
+    assert _chunk_plan(8, 6890, pv, bound, None, 4) == (1, rows)  # one shape at a time
+    assert _chunk_plan(8, 20, pv, bound, None, 8) == (8, 20)  # small shapes go whole, together
+    assert _chunk_plan(8, 50, pv, bound, None, 8) == (4, 50)
+    assert _chunk_plan(8, 6890, pv, bound, 77, 4) == (8, 77)  # explicit chunk: whole batch
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_flush_subnormal_zeroes_exactly_the_subnormals(dtype):
+    info = torch.finfo(dtype)
+    sub = info.tiny * (1 - info.eps)  # the largest subnormal
+    x = torch.tensor([info.tiny, -info.tiny, sub, -sub, info.tiny * info.eps, 1.0, -0.5, 0.0,
+                      float("nan")], dtype=torch.float64)
+    y = _flush_subnormal(x, dtype)
+    assert y.dtype == dtype
+    np.testing.assert_array_equal(
+        y.double().numpy(), [info.tiny, -info.tiny, 0, 0, 0, 1.0, -0.5, 0.0, np.nan]
     )
 
 
