@@ -10,6 +10,7 @@ extrapolated to all 20 blocks) runs alongside.
 
     python benchmarks/layer.py [--threads 2] [--repeats 3]
     python benchmarks/layer.py --interleaved [--repeats 3]   # B=1 vs B=8 per shape, one process
+    python benchmarks/layer.py --against main [--repeats 3]  # this revision vs another one
 
 Flops: the forward's two products (modulation ``Φᵀ[a∘f ∘ Φ]`` and coefficients
 ``Φ_chunk · [ĝ C]``) over the 10 nominal operator slots (the layer computes the repeated
@@ -32,7 +33,11 @@ import multiprocessing as mp
 import os
 import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -71,7 +76,9 @@ def _peak_probe(x: torch.Tensor, tries: int = 3) -> float:
     return 2 * n**3 / min(_timed(lambda: x @ x) for _ in range(tries)) / 1e9
 
 
-def _variant(name, dtype, batch, backward, threads, repeats, q):
+def _variant(name, dtype, batch, backward, threads, repeats, q, root=None):
+    if root is not None:  # another revision's package (``--against``)
+        sys.path.insert(0, root)
     torch.set_num_threads(threads)
     from torch_awft.nn.descriptors import preset_layer
     from torch_awft.nn.layer import collate_bases
@@ -140,10 +147,10 @@ def _timed(fn):
     return time.perf_counter() - t
 
 
-def run_in_process(target, *args):
+def run_in_process(target, *args, **kwargs):
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=target, args=(*args, q))
+    p = ctx.Process(target=target, args=(*args, q), kwargs=kwargs)
     p.start()
     res = q.get()
     p.join()
@@ -172,6 +179,45 @@ def interleaved(threads: int, repeats: int, batch: int = 8) -> None:
               f"| {t8 / t1:.2f} |", flush=True)
 
 
+def against(rev: str, threads: int, repeats: int) -> None:
+    """This revision's layer and ``rev``'s, alternated process by process (float32)."""
+    root = Path(__file__).resolve().parents[1]
+    cases = ((8, False), (1, True))
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = Path(tmp) / "rev"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "-q", "--detach", str(wt), rev],
+                       check=True)
+        try:
+            for r in range(repeats):
+                for batch, backward in cases:
+                    trees = [("this", None), (rev, str(wt))]
+                    for label, tree in trees if r % 2 == 0 else trees[::-1]:
+                        res = run_in_process(_variant, label, "float32", batch, backward,
+                                             threads, 1, root=tree)
+                        rows.setdefault((batch, backward, label), []).append(res)
+                        print(json.dumps(res), flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(wt)])
+    print(f"\nfloat32, {threads} threads, this revision vs {rev} alternated process by process, "
+          f"{repeats} rounds, load average at the end {os.getloadavg()[0]:.1f}; median (min–max)")
+    print("| case | revision | forward s | forward % of peak | backward s | backward % of peak |")
+    print("|---|---|---:|---:|---:|---:|")
+    for (batch, backward, label), rs in rows.items():
+        got = {key: [x for r in rs for x in r[key]] for key in ("fwd_s", "fwd_pct", "bwd_s",
+                                                                 "bwd_pct")}
+        case = f"B={batch} " + ("fwd+bwd" if backward else "fwd")
+        print(f"| {case} | {label} | {_spread(got['fwd_s'], '.3f')} "
+              f"| {_spread(got['fwd_pct'], '.0f')} | {_spread(got['bwd_s'], '.3f')} "
+              f"| {_spread(got['bwd_pct'], '.0f')} |")
+    for batch, backward in cases:
+        mine, theirs = rows[(batch, backward, "this")], rows[(batch, backward, rev)]
+        key = "bwd_s" if backward else "fwd_s"
+        ratio = [a[key][0] / b[key][0] for a, b in zip(mine, theirs, strict=True)]
+        print(f"B={batch} {'backward' if backward else 'forward'} time, this / {rev} per round: "
+              + ", ".join(f"{x:.2f}" for x in ratio))
+
+
 def _spread(values, fmt) -> str:
     """``median (min–max)`` of a list, each number formatted with ``fmt``."""
     if not values:
@@ -188,9 +234,15 @@ def main() -> None:
                     help="B=1 vs B=8 float32 forward, alternated in one process")
     ap.add_argument("--dtypes", default="float32,float64")
     ap.add_argument("--no-naive", action="store_true", help="skip the naive N×N reference")
+    ap.add_argument("--against", metavar="REV",
+                    help="float32 B=8 forward and B=1 backward of this revision and of REV (a "
+                         "temporary git worktree), alternated process by process")
     args = ap.parse_args()
     if args.interleaved:
         interleaved(args.threads, args.repeats)
+        return
+    if args.against:
+        against(args.against, args.threads, args.repeats)
         return
     print(json.dumps({"threads": args.threads, "repeats": args.repeats,
                       "loadavg": os.getloadavg()}), flush=True)
