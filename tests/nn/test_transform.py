@@ -344,6 +344,18 @@ def test_flush_subnormal_zeroes_exactly_the_subnormals(dtype):
     )
 
 
+def test_operator_order_equals_reordered_evecs(shape):
+    evecs, evals, mass, f, taus = shape
+    e, lam = _t(evecs)[None], _t(evals)[None]
+    args = (_t(mass)[None], _t(f)[None], taus)
+    picked = [2, 0, 2] if e.shape[1] > 2 else [1, 0, 1]
+    got = total_weighted_power(e, lam, *args, operator_order=picked)
+    want = total_weighted_power(e[:, picked], lam[:, picked], *args)
+    assert torch.equal(got, want)
+    with pytest.raises(ValueError, match="operator_order"):
+        total_weighted_power(e, lam, *args, operator_order=[e.shape[1]])
+
+
 def test_checkpointed_gradients_equal_plain():
     evecs, evals, mass = random_shape(11, n=20, k=6)
     f = torch.randn(20, 2, dtype=torch.float64)

@@ -499,20 +499,27 @@ class AWFTLayer(nn.Module):
 
     def _operator_plan(
         self, configs: Sequence[OperatorConfig]
-    ) -> tuple[list[int], list[int] | None]:
-        """Which operators of the bases to compute, and how the output slots map to them.
+    ) -> tuple[list[int], list[int] | None, list[int] | None]:
+        """Which operators of the bases to compute, and how the output maps to them.
 
-        Returns ``(computed, slots)``: the positions in ``configs`` of the distinct operators
-        of :attr:`operators`, ascending (so that "all, in any order" is a view of the bases,
-        not a copy of their (O, N, K) eigenvectors), and for each output operator slot its
-        index in ``computed`` (``None`` when that is the identity: no channel copy needed).
+        Returns ``(computed, order, slots)``: the positions in ``configs`` of the distinct
+        operators of :attr:`operators`, ascending (so that "all, in any order" is a view of the
+        bases, not a copy of their (O, N, K) eigenvectors); ``order``, those operators in order
+        of first appearance as indices into ``computed`` (the layout the channels are
+        normalised in, as when they were computed in that order); and ``slots``, each output
+        operator slot as an index into ``order``. ``order`` and ``slots`` are ``None`` where
+        they are the identity.
         """
         if self.operators is None:
-            return list(range(len(configs))), None
+            return list(range(len(configs))), None, None
         where = _find_operators(configs, self.operators)
-        computed = sorted(set(where))
-        slots = [computed.index(i) for i in where]
-        return computed, None if slots == list(range(len(computed))) else slots
+        first = list(dict.fromkeys(where))  # distinct, in order of first appearance
+        computed = sorted(first)
+        order = [computed.index(i) for i in first]
+        slots = [first.index(i) for i in where]
+        identity = list(range(len(computed)))
+        return (computed, None if order == identity else order,
+                None if slots == identity else slots)
 
     def _resolve_bases(
         self,
@@ -520,14 +527,14 @@ class AWFTLayer(nn.Module):
         device: torch.device,
         dtype: torch.dtype,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool,
-               list[int] | None]:
-        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask``, the configs and the slots.
+               list[int] | None, list[int] | None]:
+        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask``, the configs, order and slots.
 
         With ``operators`` set, each distinct operator is selected once (in the bases' order,
         see :meth:`_operator_plan`); :meth:`forward` maps the channels to the output slots.
         """
         if isinstance(bases, SpectralBases):
-            computed, slots = self._operator_plan(bases.configs)
+            computed, order, slots = self._operator_plan(bases.configs)
             if computed != list(range(len(bases.configs))):
                 bases = bases.select([(bases.configs[i].alpha, bases.configs[i].theta)
                                       for i in computed])
@@ -538,9 +545,9 @@ class AWFTLayer(nn.Module):
             mass = _read_tensor(bases.mass, dtype=dtype, device=device)
             area = torch.as_tensor([float(bases.area)], dtype=torch.float64, device=device)
             configs = [canonical_config(c.alpha, c.theta) for c in bases.configs]
-            return evecs[None], evals[None], mass[None], area, None, configs, True, slots
+            return evecs[None], evals[None], mass[None], area, None, configs, True, order, slots
         if isinstance(bases, BatchedBases):
-            computed, slots = self._operator_plan(bases.configs)
+            computed, order, slots = self._operator_plan(bases.configs)
             if computed != list(range(bases.n_operators)):
                 bases = bases.select([bases.configs[i] for i in computed])
             if self.n_eig is not None:
@@ -554,6 +561,7 @@ class AWFTLayer(nn.Module):
                 bases.mask,
                 list(bases.configs),
                 False,
+                order,
                 slots,
             )
         raise TypeError(
@@ -597,7 +605,7 @@ class AWFTLayer(nn.Module):
             )
         unbatched = f.ndim == 2
         fb = f[None] if unbatched else f
-        evecs, evals, mass, area, bmask, configs, single, slot_list = self._resolve_bases(
+        evecs, evals, mass, area, bmask, configs, single, order, slot_list = self._resolve_bases(
             bases, fb.device, fb.dtype
         )
         bsz, n_f = fb.shape[0], fb.shape[-1]
@@ -626,17 +634,18 @@ class AWFTLayer(nn.Module):
             mask = mask[None] if mask.ndim == 1 else mask
             mask = mask.expand(bsz, -1)
             bmask = mask if bmask is None else bmask & mask
-        # a repeated operator (the authors' layout has the isotropic block twice) is computed
-        # once and its channels are copied, and operators are computed in the bases' order and
-        # their channels put in the output order: the per-channel normalisation commutes
-        slots = None
-        if slot_list is not None:
-            slots = torch.as_tensor(slot_list, device=fb.device)
-            configs = [configs[i] for i in slot_list]
+        # the distinct operators are computed once each, in the bases' order; their channels
+        # are put in order of first appearance (``order``, the layout the normalisation sees)
+        # and copied to the output slots (the authors' layout has the isotropic block twice):
+        # the per-channel normalisation commutes with that copy
+        n_first = evecs.shape[1]
+        first = list(range(n_first)) if order is None else order
+        out_slots = list(range(n_first)) if slot_list is None else slot_list
+        configs = [configs[first[i]] for i in out_slots]
+        slots = None if slot_list is None else torch.as_tensor(slot_list, device=fb.device)
         self._seen_configs = configs
         self._seen_n_functions = n_f
         self._seen_k = int(evecs.shape[-1])
-        n_unique = evecs.shape[1]
 
         window = self.spectral_window(evals, area)
         kw: dict[str, Any] = dict(
@@ -650,16 +659,18 @@ class AWFTLayer(nn.Module):
         )
         if self.output == "twp":
             out = total_weighted_power(
-                evecs, evals, mass, fb, area=area, normalize=self.normalize, **kw
+                evecs, evals, mass, fb, area=area, normalize=self.normalize,
+                operator_order=order, **kw
             )
             if slots is not None:  # channels (t, o, f) -> expand o
                 b, n = out.shape[:2]
-                out = out.reshape(b, n, window.shape[2], n_unique, n_f).index_select(3, slots)
+                out = out.reshape(b, n, window.shape[2], n_first, n_f).index_select(3, slots)
                 out = out.reshape(b, n, -1)
         else:
             s = awft_coefficients(evecs, evals, mass, fb, area=area, **kw)  # (B,O,T,F,N,K)
-            if slots is not None:
-                s = s.index_select(1, slots)
+            picked = [first[i] for i in out_slots]
+            if picked != list(range(n_first)):
+                s = s.index_select(1, torch.as_tensor(picked, device=fb.device))
             b, o, t, nf, n, k = s.shape
             s = s.permute(0, 4, 2, 1, 3, 5).reshape(b, n, t * o * nf * k)
             if self.output == "abs":

@@ -618,6 +618,7 @@ def total_weighted_power(
     max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     checkpoint: bool = False,
     window_norm: bool = True,
+    operator_order: Sequence[int] | None = None,
 ) -> Tensor:
     """AWFT descriptor: total weighted power of the windowed Fourier coefficients (spec §10–§11).
 
@@ -634,11 +635,16 @@ def total_weighted_power(
         accumulated in float64; zero channels stay zero.
     window_norm : bool
         As in :func:`awft_coefficients` (``False``: the paper's Eq. 10–12).
+    operator_order : sequence of int, optional
+        The output's operators as indices into the O axis of ``evecs`` (O' of them, repeats
+        allowed; default ``0 .. O−1``), applied before the normalisation. Lets a caller keep
+        the operators in their stored order (no copy of the eigenvectors) and still get the
+        channels, bit for bit, as if ``evecs`` had been given in that order.
 
     Returns
     -------
-    Tensor of shape (B, N, C), C = T·O·F, dtype of ``evecs``
-        Channel ``c = (t·O + o)·F + f`` (τ → operator → function). Padded / masked-out
+    Tensor of shape (B, N, C), C = T·O'·F, dtype of ``evecs``
+        Channel ``c = (t·O' + o)·F + f`` (τ → operator → function). Padded / masked-out
         vertices are 0. Unbatched input gives (N, C).
     """
     validate({"freq0": freq0, "chunk_size": chunk_size, "max_chunk_elements": max_chunk_elements,
@@ -665,6 +671,12 @@ def total_weighted_power(
     p = _coefficient_blocks(evecs, window, rho, cflat, reduce, vertex_dim=1, mask=mask,
                             chunk_size=chunk_size, max_chunk_elements=max_chunk_elements,
                             checkpoint=checkpoint, window_norm=window_norm)
+    if operator_order is not None:
+        order = [int(i) for i in operator_order]
+        if not order or min(order) < 0 or max(order) >= o:
+            raise ValueError(f"operator_order must index the {o} operators, got {order}")
+        p = p.index_select(3, torch.as_tensor(order, device=p.device))
+        o = len(order)
     p = p.reshape(b, n, t * o * nf)
     if mask is not None:
         p = p * mask[:, :, None].to(p.dtype)
