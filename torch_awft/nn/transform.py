@@ -67,8 +67,8 @@ __all__ = [
 
 #: Default bound on the largest per-chunk temporary, counted in float64 elements: 32 MB, i.e.
 #: 2²² float64 or 2²³ float32 elements. On a 2-core CPU, float32 chunks of that size (466-row
-#: (K × T·F·K) products) ran the batched forward at 59% of the matmul peak against 44% with
-#: half of it; larger ones fall out of the cache.
+#: coefficient and 932-row modulation products) ran a B = 2 forward at 59% of the matmul peak
+#: against 44% with half of it (benchmarks/RESULTS.md); twice as large fell out of the cache.
 DEFAULT_CHUNK_ELEMENTS = 2**22
 
 #: Options of the functional transforms (and of :class:`~torch_awft.nn.layer.AWFTLayer`).
