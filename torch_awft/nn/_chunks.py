@@ -17,42 +17,39 @@ from torch_awft.nn.windows import vertex_scales
 
 
 def _flush_subnormal(x: Tensor, dtype: torch.dtype) -> Tensor:
-    """Cast to ``dtype`` with values below its smallest normal number set to 0.
+    """Cast to ``dtype`` with the values that are subnormal there set to 0.
 
     The window rows hold ĝ_k Φ_jk / c_j, which reach 1e-50 and below for large τ·S·λ_k; in
     float32 these become subnormal numbers, which are harmless for the result but make the
-    matmul several times slower on x86 CPUs.
+    matmul several times slower on x86 CPUs. One pass after the cast (``hardshrink`` with the
+    largest subnormal as threshold zeroes exactly ``|x| < tiny``); a value just below ``tiny``
+    that the cast rounds up to ``tiny`` is kept, a difference of one float32 round-off.
     """
-    tiny = torch.finfo(dtype).tiny
-    return torch.where(x.abs() < tiny, torch.zeros_like(x), x).to(dtype)
+    info = torch.finfo(dtype)
+    largest_subnormal = info.tiny * (1.0 - info.eps)  # exact in double for every float dtype
+    return torch.nn.functional.hardshrink(x.to(dtype), largest_subnormal)
 
 
 def _default_chunk(n: int, per_vertex: int, max_elements: int) -> int:
     return int(max(1, min(n, max_elements // max(1, per_vertex))))
 
 
-#: Fewest vertices per chunk before the batch is split instead: a chunk matmul with fewer
-#: rows than this runs far below the machine's matmul peak (B=8 with 26-row chunks ran at 25%
-#: of peak against 53% for one shape with 209-row chunks).
-MIN_CHUNK_ROWS = 192
-
-
 def _chunk_plan(
-    b: int, n: int, per_vertex: int, max_elements: int, chunk_size: int | None
+    b: int, n: int, per_vertex: int, max_elements: int, chunk_size: int | None, itemsize: int
 ) -> tuple[int, int]:
-    """``(shapes per group, vertices per chunk)`` keeping a temporary under ``max_elements``.
+    """``(shapes per group, vertices per chunk)`` keeping a temporary within ``max_elements``.
 
-    ``per_vertex`` counts the temporary's elements per vertex of one shape. The batch is
-    split into groups only when the whole batch would force chunks below
-    :data:`MIN_CHUNK_ROWS`; an explicit ``chunk_size`` keeps the whole batch together.
+    ``per_vertex`` counts the temporary's elements per vertex of one shape and ``max_elements``
+    float64 elements (a working dtype of ``itemsize`` bytes may hold ``8 / itemsize`` times
+    as many). Every shape gets the chunk it would get alone, so a batch runs matmuls of the
+    single-shape size (and the same vertex chunks): shapes are grouped only as far as whole
+    shapes fit. An explicit ``chunk_size`` keeps the whole batch together.
     """
     if chunk_size is not None:
         return b, int(chunk_size)
-    rows = _default_chunk(n, b * per_vertex, max_elements)
-    if rows >= min(n, MIN_CHUNK_ROWS) or b == 1:
-        return b, rows
-    group = max(1, max_elements // max(1, per_vertex * min(n, MIN_CHUNK_ROWS)))
-    return group, _default_chunk(n, group * per_vertex, max_elements)
+    bound = max(1, max_elements * 8 // itemsize)
+    rows = _default_chunk(n, per_vertex, bound)
+    return int(min(b, max(1, bound // max(1, per_vertex * rows)))), rows
 
 
 def _valid_lengths(mask: Tensor | None, b: int, n: int) -> list[int]:
@@ -78,14 +75,15 @@ def _windowed_rhs(cflat: Tensor, window: Tensor) -> tuple[Tensor, Tensor]:
     b, o, k, fk = cflat.shape
     t = window.shape[2]
     nf = fk // k
-    rhs = (
-        window.to(torch.float64).transpose(-1, -2)[..., None]
-        * cflat.to(torch.float64)[:, :, :, None, :]
-    )  # (B, O, K, T, F*K)
-    rhs = rhs.reshape(b, o, k, t, nf, k)
-    m = rhs.detach().abs().amax(dim=(2, 5))  # (B, O, T, F)
+    c64 = cflat.to(torch.float64)
+    w64 = window.to(torch.float64)
+    # m = max_{k,l} |ĝ_k C_kl| = max_k |ĝ_k| max_l |C_kl| exactly (rounding is monotone), from
+    # the (B, O, K, F) row maxima instead of a pass over the T-times larger product
+    row_max = c64.detach().abs().reshape(b, o, k, nf, k).amax(-1)  # (B, O, K, F)
+    m = (w64.detach().abs()[..., None] * row_max[:, :, None]).amax(3)  # (B, O, T, F)
     m = torch.where(m > 0, m, torch.ones_like(m))
-    rhs = rhs / m[:, :, None, :, :, None]
+    rhs = w64.transpose(-1, -2)[..., None] * c64[:, :, :, None, :]  # (B, O, K, T, F*K)
+    rhs = rhs.reshape(b, o, k, t, nf, k) / m[:, :, None, :, :, None]
     return _flush_subnormal(rhs, cflat.dtype).reshape(b, o, k, t * fk), m
 
 
@@ -114,8 +112,8 @@ def _coefficient_blocks(
     b, o, n, k = evecs.shape
     t = window.shape[2]
     nf = cflat.shape[-1] // k
-    rhs, m = _windowed_rhs(cflat, window)
-    group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size)
+    group, rows = _chunk_plan(b, n, o * t * nf * k, max_chunk_elements, chunk_size,
+                              evecs.element_size())
     valid = _valid_lengths(mask, b, n)
 
     def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor) -> Tensor:
@@ -126,7 +124,9 @@ def _coefficient_blocks(
     out = []
     for b0 in range(0, b, group):
         sl = slice(b0, b0 + group)
-        args = (window[sl], rho[sl], rhs[sl], m[sl])
+        # one group's right-hand side at a time: its float64 temporaries stay cache-sized
+        rhs, m = _windowed_rhs(cflat[sl], window[sl])
+        args = (window[sl], rho[sl], rhs, m)
         end = max(valid[sl])
         parts = []
         for s0 in range(0, end, rows):

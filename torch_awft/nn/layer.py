@@ -105,7 +105,8 @@ class AWFTLayer(nn.Module):
     chunk_size : int, optional
         Vertices per chunk (default: from ``max_chunk_elements``).
     max_chunk_elements : int
-        Bound on the elements of each chunk's largest temporary.
+        Bound on each chunk's largest temporary, in float64 elements (8 bytes: a float32
+        temporary holds twice as many).
     checkpoint : bool, default False
         Recompute chunks during backward instead of storing them.
     window_norm : bool, default True
@@ -271,29 +272,55 @@ class AWFTLayer(nn.Module):
 
     # -- forward ---------------------------------------------------------------------------
 
+    def _operator_plan(
+        self, configs: Sequence[OperatorConfig]
+    ) -> tuple[list[int], list[int] | None, list[int] | None]:
+        """Which operators of the bases to compute, and how the output maps to them.
+
+        Returns ``(computed, order, slots)``: the positions in ``configs`` of the distinct
+        operators of :attr:`operators`, ascending (so that "all, in any order" is a view of the
+        bases, not a copy of their (O, N, K) eigenvectors); ``order``, those operators in order
+        of first appearance as indices into ``computed`` (the layout the channels are
+        normalised in, as when they were computed in that order); and ``slots``, each output
+        operator slot as an index into ``order``. ``order`` and ``slots`` are ``None`` where
+        they are the identity.
+        """
+        if self.operators is None:
+            return list(range(len(configs))), None, None
+        where = _find_operators(configs, self.operators)
+        first = _unique(where)  # distinct, in order of first appearance
+        computed = sorted(first)
+        order = [computed.index(i) for i in first]
+        slots = [first.index(i) for i in where]
+        identity = list(range(len(computed)))
+        return (computed, None if order == identity else order,
+                None if slots == identity else slots)
+
     def _resolve_bases(
         self,
         bases: SpectralBases | BatchedBases,
         device: torch.device,
         dtype: torch.dtype,
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool]:
-        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask`` and the configs.
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor | None, list[OperatorConfig], bool,
+               list[int] | None, list[int] | None]:
+        """Tensors ``evecs (B,O,N,K), evals, mass, area, mask``, the configs, order and slots.
 
-        With ``operators`` set, each distinct operator is selected once (in order of first
-        appearance); :meth:`forward` copies the channels of repeated ones.
+        With ``operators`` set, each distinct operator is selected once (in the bases' order,
+        see :meth:`_operator_plan`); :meth:`forward` maps the channels to the output slots.
         """
         if isinstance(bases, SpectralBases):
-            idx = None
-            if self.operators is not None:
-                idx = _find_operators(bases.configs, _unique(self.operators))
+            computed, order, slots = self._operator_plan(bases.configs)
+            idx = None if computed == list(range(len(bases.configs))) else computed
             evecs, evals, mass, area = bases_tensors(bases, idx, self.n_eig, dtype=dtype,
                                                      device=device)
-            held = bases.configs if idx is None else [bases.configs[i] for i in idx]
-            configs = [canonical_config(c.alpha, c.theta) for c in held]
-            return evecs[None], evals[None], mass[None], area[None], None, configs, True
+            configs = [canonical_config(bases.configs[i].alpha, bases.configs[i].theta)
+                       for i in computed]
+            return (evecs[None], evals[None], mass[None], area[None], None, configs, True,
+                    order, slots)
         if isinstance(bases, BatchedBases):
-            if self.operators is not None:
-                bases = bases.select(_unique(self.operators))
+            computed, order, slots = self._operator_plan(bases.configs)
+            if computed != list(range(bases.n_operators)):
+                bases = bases.select([bases.configs[i] for i in computed])
             if self.n_eig is not None:
                 bases = bases.truncate(self.n_eig)
             bases = bases.to(device, dtype)
@@ -305,6 +332,8 @@ class AWFTLayer(nn.Module):
                 bases.mask,
                 list(bases.configs),
                 False,
+                order,
+                slots,
             )
         raise TypeError(
             f"AWFTLayer: bases must be SpectralBases or BatchedBases, got {type(bases).__name__}"
@@ -347,7 +376,7 @@ class AWFTLayer(nn.Module):
             )
         unbatched = f.ndim == 2
         fb = f[None] if unbatched else f
-        evecs, evals, mass, area, bmask, configs, single = self._resolve_bases(
+        evecs, evals, mass, area, bmask, configs, single, order, slot_list = self._resolve_bases(
             bases, fb.device, fb.dtype
         )
         bsz, n_f = fb.shape[0], fb.shape[-1]
@@ -376,17 +405,18 @@ class AWFTLayer(nn.Module):
             mask = mask[None] if mask.ndim == 1 else mask
             mask = mask.expand(bsz, -1)
             bmask = mask if bmask is None else bmask & mask
-        # a repeated operator (the authors' layout has the isotropic block twice) is computed
-        # once and its channels are copied: the per-channel normalisation commutes with that
-        slots = None
-        if self.operators is not None and len(configs) < len(self.operators):
-            first = _unique(self.operators)
-            slots = torch.as_tensor([first.index(o) for o in self.operators], device=fb.device)
-            configs = [configs[i] for i in slots.tolist()]
+        # the distinct operators are computed once each, in the bases' order; their channels
+        # are put in order of first appearance (``order``, the layout the normalisation sees)
+        # and copied to the output slots (the authors' layout has the isotropic block twice):
+        # the per-channel normalisation commutes with that copy
+        n_first = evecs.shape[1]
+        first = list(range(n_first)) if order is None else order
+        out_slots = list(range(n_first)) if slot_list is None else slot_list
+        configs = [configs[first[i]] for i in out_slots]
+        slots = None if slot_list is None else torch.as_tensor(slot_list, device=fb.device)
         self._seen_configs = configs
         self._seen_n_functions = n_f
         self._seen_k = int(evecs.shape[-1])
-        n_unique = evecs.shape[1]
 
         window = self.spectral_window(evals, area)
         kw: dict[str, Any] = dict(
@@ -400,16 +430,18 @@ class AWFTLayer(nn.Module):
         )
         if self.output == "twp":
             out = total_weighted_power(
-                evecs, evals, mass, fb, area=area, normalize=self.normalize, **kw
+                evecs, evals, mass, fb, area=area, normalize=self.normalize,
+                operator_order=order, **kw
             )
             if slots is not None:  # channels (t, o, f) -> expand o
                 b, n = out.shape[:2]
-                out = out.reshape(b, n, window.shape[2], n_unique, n_f).index_select(3, slots)
+                out = out.reshape(b, n, window.shape[2], n_first, n_f).index_select(3, slots)
                 out = out.reshape(b, n, -1)
         else:
             s = awft_coefficients(evecs, evals, mass, fb, area=area, **kw)  # (B,O,T,F,N,K)
-            if slots is not None:
-                s = s.index_select(1, slots)
+            picked = [first[i] for i in out_slots]
+            if picked != list(range(n_first)):
+                s = s.index_select(1, torch.as_tensor(picked, device=fb.device))
             b, o, t, nf, n, k = s.shape
             s = s.permute(0, 4, 2, 1, 3, 5).reshape(b, n, t * o * nf * k)
             if self.output == "abs":

@@ -80,8 +80,10 @@ __all__ = [
     "vertex_scales",
 ]
 
-#: Default bound on the elements of the largest per-chunk temporary (32 MB in float64; larger
-#: chunks were slower on CPU, each one being a fresh allocation).
+#: Default bound on the largest per-chunk temporary, counted in float64 elements: 32 MB, i.e.
+#: 2²² float64 or 2²³ float32 elements. On a 2-core CPU, float32 chunks of that size (466-row
+#: coefficient and 932-row modulation products) ran a B = 2 forward at 59% of the matmul peak
+#: against 44% with half of it (benchmarks/RESULTS.md); twice as large fell out of the cache.
 DEFAULT_CHUNK_ELEMENTS = 2**22
 
 #: Options of the functional transforms (and of :class:`~torch_awft.nn.layer.AWFTLayer`).
@@ -166,6 +168,8 @@ def modulation_matrices(
     chunk_size : int, optional
         Vertices per chunk (default: bounded by ``max_chunk_elements`` for the (B,O,n,F,K)
         temporary).
+    max_chunk_elements : int
+        Bound on that temporary, in float64 elements (8 bytes; twice as many in float32).
     flat : bool
         Return the layout (B, O, K, F·K) with ``[k, f*K + l] = C_f[k, l]`` (used internally).
 
@@ -176,7 +180,8 @@ def modulation_matrices(
     b, o, n, k = evecs.shape
     nf = f.shape[-1]
     af = mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype)  # (B, N, F)
-    group, rows = _chunk_plan(b, n, o * nf * k, max_chunk_elements, chunk_size)
+    group, rows = _chunk_plan(b, n, o * nf * k, max_chunk_elements, chunk_size,
+                              evecs.element_size())
     groups = []
     for b0 in range(0, b, group):
         phis, afs = evecs[b0 : b0 + group], af[b0 : b0 + group]
@@ -185,7 +190,8 @@ def modulation_matrices(
         for s in range(0, n, rows):
             phi = phis[:, :, s : s + rows]  # (g, O, n, K)
             x = phi[:, :, :, None, :] * afs[:, None, s : s + rows, :, None]  # (g, O, n, F, K)
-            acc = acc + phi.transpose(-1, -2) @ x.reshape(g, o, phi.shape[2], nf * k)
+            # accumulated in place: no fresh (g, O, K, F·K) sum per chunk
+            acc.add_(phi.transpose(-1, -2) @ x.reshape(g, o, phi.shape[2], nf * k))
         groups.append(acc)
     acc = torch.cat(groups) if len(groups) > 1 else groups[0]  # (B, O, K, F*K)
     if flat:
@@ -263,6 +269,9 @@ def awft_coefficients(
         A precomputed window ĝ (e.g. a learnable one); overrides ``taus``.
     chunk_size : int, optional
         Vertices per chunk (default from ``max_chunk_elements``).
+    max_chunk_elements : int
+        Bound on each chunk's largest temporary, in float64 elements (8 bytes: a float32
+        temporary holds twice as many); each shape of a batch gets the chunk it would get alone.
     checkpoint : bool
         Recompute each chunk in the backward pass instead of storing it (bounded memory when
         differentiating).
@@ -338,6 +347,7 @@ def total_weighted_power(
     max_chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     checkpoint: bool = False,
     window_norm: bool = True,
+    operator_order: Sequence[int] | None = None,
 ) -> Tensor:
     """AWFT descriptor: total weighted power of the windowed Fourier coefficients (spec §10–§11).
 
@@ -354,11 +364,16 @@ def total_weighted_power(
         accumulated in float64; zero channels stay zero.
     window_norm : bool
         As in :func:`awft_coefficients` (``False``: the paper's Eq. 10–12).
+    operator_order : sequence of int, optional
+        The output's operators as indices into the O axis of ``evecs`` (O' of them, repeats
+        allowed; default ``0 .. O−1``), applied before the normalisation. Lets a caller keep
+        the operators in their stored order (no copy of the eigenvectors) and still get the
+        channels, bit for bit, as if ``evecs`` had been given in that order.
 
     Returns
     -------
-    Tensor of shape (B, N, C), C = T·O·F, dtype of ``evecs``
-        Channel ``c = (t·O + o)·F + f`` (τ → operator → function). Padded / masked-out
+    Tensor of shape (B, N, C), C = T·O'·F, dtype of ``evecs``
+        Channel ``c = (t·O' + o)·F + f`` (τ → operator → function). Padded / masked-out
         vertices are 0. Unbatched input gives (N, C).
     """
     validate({"freq0": freq0, "chunk_size": chunk_size, "max_chunk_elements": max_chunk_elements,
@@ -385,6 +400,12 @@ def total_weighted_power(
     p = _coefficient_blocks(evecs, window, rho, cflat, reduce, vertex_dim=1, mask=mask,
                             chunk_size=chunk_size, max_chunk_elements=max_chunk_elements,
                             checkpoint=checkpoint, window_norm=window_norm)
+    if operator_order is not None:
+        order = [int(i) for i in operator_order]
+        if not order or min(order) < 0 or max(order) >= o:
+            raise ValueError(f"operator_order must index the {o} operators, got {order}")
+        p = p.index_select(3, torch.as_tensor(order, device=p.device))
+        o = len(order)
     p = p.reshape(b, n, t * o * nf)
     if mask is not None:
         p = p * mask[:, :, None].to(p.dtype)
