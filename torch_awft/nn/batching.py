@@ -187,6 +187,11 @@ class BatchedBases:
     def select(self, operators: Sequence[OperatorLike]) -> BatchedBases:
         """Only the given operators, in the given order (repeats allowed)."""
         idx = _find_operators(self.configs, [_canon(o) for o in operators])
+        if _is_run(idx):  # a contiguous run (the common "all, in order"): views, no copy
+            o0, n_sel = idx[0], len(idx)
+            return replace(self, evecs=self.evecs.narrow(1, o0, n_sel),
+                           evals=self.evals.narrow(1, o0, n_sel),
+                           configs=list(self.configs[o0:o0 + n_sel]))
         it = torch.as_tensor(idx, device=self.evecs.device)
         return replace(
             self,
@@ -200,6 +205,11 @@ class BatchedBases:
         if k > self.k:
             raise ValueError(f"requested {k} eigenpairs, only {self.k} available")
         return replace(self, evecs=self.evecs[..., :k], evals=self.evals[..., :k])
+
+
+def _is_run(idx: Sequence[int]) -> bool:
+    """Whether ``idx`` is ``i, i+1, ..., i+n-1`` (n ≥ 1), i.e. selectable by a view."""
+    return len(idx) > 0 and list(idx) == list(range(idx[0], idx[0] + len(idx)))
 
 
 def collate_bases(
