@@ -5,7 +5,10 @@ Runs :func:`torch_awft.apps.correspondence.run_evaluation` (the code behind ``to
 without ZoomOut (ZoomOut optionally on a subset, ``--zoomout-subset M``: the pairs (i, j) of
 test-split positions with (i + j) % M == 0, every shape a source and a target), optionally
 split into shards by target (``--shard i/n``: targets with position % n == i) so that shards
-run as parallel processes; ``summarize`` merges the shards' per-pair records into one table:
+run as parallel processes, optionally each unordered pair once (``--unordered``: (i, j) with
+i < j); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
+:class:`~torch_awft.data.MeshFolder`, e.g. the output of ``benchmarks/remesh_faust_r.py``) and
+``--protocol all_ordered``; ``summarize`` merges the shards' per-pair records into one table:
 mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
 0.10, the fraction of flipped maps (closer to the mirrored ground truth ``.sym.vts``), the
 worst pair, seconds per pair.
@@ -34,6 +37,8 @@ def run(args: argparse.Namespace) -> None:
     pairs = ds.pairs(args.protocol)
     i, n = (int(v) for v in args.shard.split("/"))
     pairs = [p for p in pairs if (p[1] % n) == i]
+    if args.unordered:
+        pairs = [p for p in pairs if p[0] < p[1]]
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
     out = Path(args.out)
@@ -108,6 +113,9 @@ def main() -> None:
     r.add_argument("--geodesic-cache")
     r.add_argument("--shard", default="0/1")
     r.add_argument("--limit-pairs", type=int)
+    r.add_argument("--unordered", action="store_true",
+                   help="each unordered pair once, as (i, j) with i < j (dataset indices): "
+                        "190 of the 380 ordered pairs among 20 shapes")
     r.add_argument("--zoomout-subset", type=int, default=0, metavar="M",
                    help="ZoomOut rows only on the pairs (i, j) with (i + j) %% M == 0 "
                         "(i, j: dataset indices; 0 = all pairs)")
