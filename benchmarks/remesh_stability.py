@@ -43,6 +43,7 @@ def main() -> None:
     print("| model | shape | vertices (orig → remeshed) | input corr (median) | "
           "feature cos (mean) | self-map err ×100 |")
     print("|---|---|---|---:|---:|---:|")
+    by_function = []
     for sid in (int(s) for s in args.ids.split(",")):
         name = f"tr_reg_{sid:03d}"
         a = load_mesh(src / "off" / f"{name}.ply")
@@ -61,9 +62,48 @@ def main() -> None:
             cos = float((na * nb).sum(-1).mean())
             p2p = feature_point_map(fa, fb)
             err = np.linalg.norm(b.vertices[p2p[ra]] - b.vertices[rb], axis=1).mean()
+            if model.input_name == "awft":
+                by_function.append((name, xa, xb, _wft_pair(a, b, ra, rb, args.cache)))
             print(f"| {model.method} ({ckpt}) | {name} | "
                   f"{a.n_vertices} → {b.n_vertices} | {np.nanmedian(corr):.3f} | {cos:.3f} | "
                   f"{100 * err / np.sqrt(b.area):.2f} |", flush=True)
+    if by_function:
+        _print_by_function(by_function)
+
+
+def _corr(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
+    return np.array([np.corrcoef(xa[:, c], xb[:, c])[0, 1] for c in range(xa.shape[1])])
+
+
+def _wft_pair(a, b, ra, rb, cache):
+    """log of the isotropic WFT (``wft``: the AWFT input's functions and τ on the isotropic
+    basis) of both meshes at their rows."""
+    from torch_awft.geometry.precompute import precompute
+    from torch_awft.nn.descriptors import compute_descriptor
+    from torch_awft.nn.fmap_net import input_precompute_config
+
+    out = []
+    for m, r in ((a, ra), (b, rb)):
+        bases = precompute(m, config=input_precompute_config("awft"), cache=cache)
+        out.append(np.log(compute_descriptor(m, "wft", bases=bases)[0][r] + 1e-12))
+    return out
+
+
+def _print_by_function(items) -> None:
+    """Median input correlation per input function: the AWFT input (16 channels per function)
+    and the isotropic WFT of the same functions (2 channels per function)."""
+    from torch_awft.nn.descriptors import PRESETS, _names
+
+    funcs = PRESETS["paper-awft80"].functions
+    of_a = np.array([n.split("|")[2] for n in _names(PRESETS["paper-awft80"], 0)])
+    of_w = np.array([n.split("|")[2] for n in _names(PRESETS["wft"], 0)])
+    print("\n| shape | input | " + " | ".join(funcs) + " |")
+    print("|---|---|" + "---:|" * len(funcs))
+    for name, xa, xb, (wa, wb) in items:
+        ca, cw = _corr(xa, xb), _corr(wa, wb)
+        for label, c, of in (("AWFT (anisotropic)", ca, of_a), ("WFT (isotropic)", cw, of_w)):
+            print(f"| {name} | {label} | "
+                  + " | ".join(f"{np.nanmedian(c[of == f]):.3f}" for f in funcs) + " |")
 
 
 def _standardised_inputs(model, shape) -> np.ndarray:
