@@ -48,6 +48,12 @@ _MIN_NORMAL_COS = 0.3
 _JITTER = 0.15
 
 
+def _edges(f: np.ndarray) -> np.ndarray:
+    """Unique undirected edges ``(E, 2)`` (sorted endpoints) of faces ``f`` (F, 3)."""
+    return np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                     axis=0)
+
+
 def _quality(p: np.ndarray) -> float:
     """4√3·area / Σ edge² of one triangle ``p`` (3, 3): 1 equilateral, 0 degenerate."""
     n = np.cross(p[1] - p[0], p[2] - p[0])
@@ -139,8 +145,7 @@ def remesh(v: np.ndarray, f: np.ndarray,
     stretched = v + (_STRETCH - 1.0) * (v @ d)[:, None] * d
     mesh = _Mesh(v, f)
     target = int(round(len(v) * rng.uniform(0.45, 0.55)))
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
-                  axis=0)
+    e = _edges(f)
     lengths = np.linalg.norm(stretched[e[:, 0]] - stretched[e[:, 1]], axis=1)
     heap = [(float(lv), int(a), int(b)) for lv, (a, b) in zip(lengths, e, strict=True)]
     heapq.heapify(heap)
@@ -159,8 +164,7 @@ def remesh(v: np.ndarray, f: np.ndarray,
                                   keep, x))
     # random conforming refinement
     faces = np.array([t for t, ok in zip(mesh.f, mesh.alive, strict=True) if ok], dtype=np.int64)
-    e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]],
-                                          faces[:, [2, 0]]]), axis=1), axis=0)
+    e = _edges(faces)
     frac = rng.uniform(0.12, 0.22)
     for a, b in e[rng.permutation(len(e))[: int(round(frac * len(e)))]]:
         mesh.split(int(a), int(b))
@@ -219,8 +223,7 @@ def main() -> None:
                 info["gt_quantisation_mean_x100"] = round(100 * float(dist.mean()) / sqrt_area, 3)
                 info["gt_quantisation_max_x100"] = round(100 * float(dist.max()) / sqrt_area, 3)
         trimesh.Trimesh(nv.astype(np.float32), nf, process=False).export(out / f"{name}.ply")
-        chi = len(nv) - len(np.unique(np.sort(np.concatenate(
-            [nf[:, [0, 1]], nf[:, [1, 2]], nf[:, [2, 0]]]), axis=1), axis=0)) + len(nf)
+        chi = len(nv) - len(_edges(nf)) + len(nf)
         info.update({"n_vertices": int(len(nv)), "n_faces": int(len(nf)),
                      "original_vertices": int(len(v)), "euler_characteristic": int(chi)})
         manifest["shapes"][name] = info
