@@ -6,7 +6,7 @@ without ZoomOut (ZoomOut optionally on a subset, ``--zoomout-subset M``: the pai
 test-split positions with (i + j) % M == 0, every shape a source and a target), optionally
 split into shards by target (``--shard i/n``: targets with position % n == i) so that shards
 run as parallel processes, optionally each unordered pair once (``--unordered``: (i, j) with
-i < j); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
+i < j, or i > j with ``--reverse``); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
 :class:`~torch_awft.data.MeshFolder`, e.g. the output of ``benchmarks/remesh_faust_r.py``) and
 ``--protocol all_ordered``; ``summarize`` merges the shards' per-pair records into one table:
 mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> None:
     i, n = (int(v) for v in args.shard.split("/"))
     pairs = [p for p in pairs if (p[1] % n) == i]
     if args.unordered:
-        pairs = [p for p in pairs if p[0] < p[1]]
+        pairs = [p for p in pairs if (p[0] > p[1]) == args.reverse]
     if args.limit_pairs:
         pairs = pairs[: args.limit_pairs]
     out = Path(args.out)
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> None:
         (lambda p: (p[0] + p[1]) % m == 0)
     zoom_pairs = [p for p in pairs if keep(p)] if m else pairs
     jobs = [("plain", pairs, ""), ("zoomout", zoom_pairs, "+zoomout")]
-    for tag, sub, z in jobs[1:] if args.zoomout_only else jobs:
+    for tag, sub, z in jobs[1:] if args.zoomout_only else jobs[:1] if args.no_zoomout else jobs:
         if not sub:
             continue
         pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt]
@@ -122,6 +122,10 @@ def main() -> None:
     r.add_argument("--complement", action="store_true",
                    help="ZoomOut on the pairs --zoomout-subset leaves out instead")
     r.add_argument("--zoomout-only", action="store_true", help="skip the rows without ZoomOut")
+    r.add_argument("--reverse", action="store_true",
+                   help="with --unordered: the other direction, (i, j) with i > j (the two "
+                        "runs together: all ordered pairs)")
+    r.add_argument("--no-zoomout", action="store_true", help="skip the ZoomOut rows")
     r.add_argument("--out", required=True)
     r.add_argument("-q", "--quiet", action="store_true")
     s = sub.add_parser("summarize")
