@@ -6,7 +6,8 @@ without ZoomOut (ZoomOut optionally on a subset, ``--zoomout-subset M``: the pai
 test-split positions with (i + j) % M == 0, every shape a source and a target), optionally
 split into shards by target (``--shard i/n``: targets with position % n == i) so that shards
 run as parallel processes, optionally each unordered pair once (``--unordered``: (i, j) with
-i < j, or i > j with ``--reverse``); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
+i < j, or i > j with ``--reverse``), optionally without the ZoomOut rows
+(``--no-zoomout``); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
 :class:`~torch_awft.data.MeshFolder`, e.g. the output of ``benchmarks/remesh_faust_r.py``) and
 ``--protocol all_ordered``; ``summarize`` merges the shards' per-pair records into one table:
 mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
