@@ -122,7 +122,7 @@ def _walk(parser, name):
 
 def _all_actions():
     from torch_awft.cli.main import build_parser
-    from torch_awft.training.triplet import build_parser as train_parser
+    from torch_awft.cli.train_triplet import build_parser as train_parser
 
     yield from _walk(build_parser(), "torch-awft")
     yield from _walk(train_parser("torch-awft train"), "torch-awft train")

@@ -132,6 +132,24 @@ def test_old_flat_modules_are_package_attributes():
     assert res.returncode == 0, res.stderr
 
 
+def test_moved_cli_bodies_keep_their_old_path():
+    # the trainers' argparse bodies moved to torch_awft.cli; the old names still resolve
+    import torch_awft.cli.train_fmap as cli_fmap
+    import torch_awft.cli.train_triplet as cli_triplet
+    from torch_awft.training import fmap, triplet
+
+    assert triplet.main is cli_triplet.main and triplet.build_parser is cli_triplet.build_parser
+    assert fmap.main is cli_fmap.main and fmap.build_parser is cli_fmap.build_parser
+    with pytest.raises(AttributeError):
+        triplet.no_such_name  # noqa: B018
+
+
+def test_argparse_lives_in_the_cli():
+    users = [str(p.relative_to(PACKAGE)) for p in MODULES
+             if "argparse" in p.read_text() and module_name(p).split(".")[1:2] != ["cli"]]
+    assert not users, users
+
+
 def test_cli_help_runs():
     res = subprocess.run([sys.executable, "-m", "torch_awft.cli", "--help"],
                          capture_output=True, text=True)

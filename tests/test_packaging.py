@@ -90,13 +90,13 @@ def test_train_fmap_config_reaches_the_fmap_trainer(capsys):
 def test_train_hands_the_options_to_the_chosen_trainer(monkeypatch):
     """``torch-awft [-q] train ARGS`` calls that trainer's ``main`` with ARGS, ``--quiet`` from
     the top-level ``-q`` and ``--no-progress`` off a terminal (pytest's stderr is no tty)."""
+    from torch_awft.cli import train_fmap, train_triplet
     from torch_awft.cli.main import main
-    from torch_awft.training import fmap, triplet
 
     calls = []
-    for module in (fmap, triplet):
+    for module in (train_fmap, train_triplet):
         monkeypatch.setattr(module, "main", lambda argv, prog=None, name=module.__name__:
-                            calls.append((name.rsplit(".", 1)[1], argv, prog)) or 0)
+                            calls.append((name.rsplit("_", 1)[1], argv, prog)) or 0)
     assert main(["-q", "train", "--config", "train_synthetic", "--epochs", "1"]) == 0
     assert main(["train", "--", "--config", "train_fmap_synthetic", "--max-minutes", "1"]) == 0
     assert calls == [

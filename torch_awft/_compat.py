@@ -29,6 +29,26 @@ MOVED: dict[str, str] = {
 }
 
 
+#: (old module, name) → new module, for names that moved between layers (the command-line bodies
+#: of the trainers now live in ``torch_awft.cli``; a lower layer must not import them, so the old
+#: path is served from here, on demand).
+MOVED_ATTRIBUTES: dict[tuple[str, str], str] = {
+    ("torch_awft.training.triplet", "main"): "torch_awft.cli.train_triplet",
+    ("torch_awft.training.triplet", "build_parser"): "torch_awft.cli.train_triplet",
+    ("torch_awft.training.fmap", "main"): "torch_awft.cli.train_fmap",
+    ("torch_awft.training.fmap", "build_parser"): "torch_awft.cli.train_fmap",
+}
+
+
+def moved_attribute(module: str, name: str):
+    """``module.name`` from where it moved (a module ``__getattr__`` calls this), else the
+    ``AttributeError`` Python would raise."""
+    target = MOVED_ATTRIBUTES.get((module, name))
+    if target is None:
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(target), name)
+
+
 class _AliasLoader(importlib.abc.Loader):
     def __init__(self, target: str) -> None:
         self.target = target

@@ -167,7 +167,7 @@ def test_torchrun_style_run_matches_single_process(tmp_path):
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if k not in ("RANK", "WORLD_SIZE")}
     env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "torch_awft.training.triplet", "--config", str(config),
+    cmd = [sys.executable, "-m", "torch_awft.cli.train_triplet", "--config", str(config),
            "--out", str(ddp_out), "--no-progress"]
     procs = [subprocess.Popen(cmd, env={**env, **_torchrun_env(r, port)}, cwd=tmp_path,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

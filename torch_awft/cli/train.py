@@ -77,11 +77,11 @@ def _run_training(argv: list[str], prog: str = "torch-awft train") -> int:
     if not sys.stderr.isatty() and "--no-progress" not in argv:
         argv.append("--no-progress")  # bars only on a terminal, as every other command
     if trainer_for(argv) == "fmap":
-        from torch_awft.training.fmap import main as train_main
+        from torch_awft.cli.train_fmap import main as train_main
     else:
-        from torch_awft.training.triplet import main as train_main
+        from torch_awft.cli.train_triplet import main as train_main
         if "-h" in argv or "--help" in argv:
-            from torch_awft.training.triplet import build_parser
+            from torch_awft.cli.train_triplet import build_parser
 
             build_parser(prog).print_help()
             print("\nA deep functional-map config (e.g. --config train_fmap_synthetic) runs the "

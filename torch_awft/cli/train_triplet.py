@@ -1,0 +1,76 @@
+"""``torch-awft train`` for the descriptor-head task: the argparse body over
+:func:`torch_awft.training.triplet.train` (also ``python training/train.py``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from torch_awft.errors import ConfigError
+from torch_awft.training.common import console_logging
+from torch_awft.training.triplet import dist_from_env, log, train
+from torch_awft.training.triplet_config import _MODELS
+
+__all__ = ["build_parser", "main"]
+
+
+
+def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=prog,
+        description="Train a descriptor head on AWFT channels with triplet losses (CPU).",
+    )
+    p.add_argument("--config", help="training YAML (e.g. configs/train_synthetic.yaml); "
+                                    "optional with --resume (the checkpoint's is used)")
+    p.add_argument("--data-root", help="folder holding MPI-FAUST/ or FAUST_r/ "
+                                       "(default $AWFT_DATA_ROOT)")
+    p.add_argument("--out", help="output folder (default: the config's 'out', else "
+                                 "out/train/<config name>)")
+    p.add_argument("--epochs", type=int, help="total epochs (overrides train.epochs)")
+    p.add_argument("--seed", type=int, help="training seed (overrides 'seed')")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/checkpoint.pt (starts afresh if there is none)")
+    p.add_argument("--cache", help="bases cache folder (overrides 'cache'; 'none' disables)")
+    p.add_argument("--model", choices=_MODELS, help="overrides 'model'")
+    p.add_argument("--threads", type=int, help="torch threads (overrides 'threads')")
+    p.add_argument("--stop-after", type=int, metavar="N",
+                   help="stop after epoch N (as if interrupted; continue with --resume)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+    return p
+
+
+def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--"]:  # `torch-awft train -- --config ...` passes the separator along
+        argv = argv[1:]
+    args = build_parser(prog).parse_args(argv)
+    console_logging(log, args.quiet)
+    if args.config is None and not args.resume:
+        print("error: --config is required (or --resume with --out)", file=sys.stderr)
+        return 2
+    if args.config is None and args.out is None:
+        print("error: --resume without --config needs --out", file=sys.stderr)
+        return 2
+    overrides = {"data_root": args.data_root, "train.epochs": args.epochs, "seed": args.seed,
+                 "cache": args.cache, "model": args.model, "threads": args.threads}
+    from torch_awft.errors import TorchAWFTError
+
+    try:
+        res = train(args.config, out=args.out, resume=args.resume, overrides=overrides,
+                    progress=not args.no_progress, stop_after=args.stop_after)
+    except (TorchAWFTError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
+    if not args.quiet and dist_from_env().is_main:
+        b = res.best or {}
+        print(f"val CMC@1: untrained {res.baseline.get('cmc1', float('nan')):.4f} -> "
+              f"trained {b.get('val_cmc1', float('nan')):.4f} (epoch {b.get('epoch')}); "
+              f"{res.seconds:.1f} s; checkpoints in {res.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
