@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._validation import Options, validate
+from torch_awft.eval.geodesics._inputs import _indices
 
 __all__ = ["NORMALIZATIONS", "normalize_descriptors", "random_queries"]
 
@@ -69,15 +70,11 @@ def _pair(desc_x: ArrayLike, desc_y: ArrayLike, normalize: str) -> tuple[NDArray
 
 
 def _idx(a: ArrayLike, n: int, name: str) -> NDArray[np.int64]:
+    """``(q,) int64`` vertex ids in [0, n): the geodesics' index check plus the 1-D shape."""
     v = np.asarray(a)
     if v.ndim != 1:
         raise ValueError(f"{name} must be an ndarray of shape (q,), got {v.shape}")
-    if v.size and not np.issubdtype(v.dtype, np.integer):
-        raise ValueError(f"{name} must hold integer vertex indices, got dtype {v.dtype}")
-    v = v.astype(np.int64, copy=False)
-    if v.size and (v.min() < 0 or v.max() >= n):
-        raise ValueError(f"{name} must lie in [0, {n}), got range [{v.min()}, {v.max()}]")
-    return v
+    return _indices(v, n, name)
 
 
 def _queries(
