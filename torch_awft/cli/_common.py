@@ -197,3 +197,35 @@ def check_args(args: argparse.Namespace) -> None:
     given = {flag: getattr(args, flag[2:].replace("-", "_"))
              for flag in cli_constraints() if hasattr(args, flag[2:].replace("-", "_"))}
     validate(given, cli_constraints(), f"torch-awft {args.command}")
+
+
+def _run_trainer(args: argparse.Namespace, train, **kwargs):
+    """The shared shell of the two ``train`` commands: check ``--config`` / ``--resume`` /
+    ``--out``, call ``train(args.config, out=args.out, resume=args.resume, **kwargs)`` and turn
+    a torch_awft error into one line on stderr.
+
+    Returns
+    -------
+    (result, status) : the training result and 0, or None and the exit status (2: usage or
+    configuration, 1: any other torch_awft error, as every ``torch-awft`` command)
+    """
+    if args.config is None and not args.resume:
+        print("error: --config is required (or --resume with --out)", file=sys.stderr)
+        return None, 2
+    if args.config is None and args.out is None:
+        print("error: --resume without --config needs --out", file=sys.stderr)
+        return None, 2
+    return _one_line_errors(lambda: train(args.config, out=args.out, resume=args.resume,
+                                          **kwargs))
+
+
+def _one_line_errors(call):
+    """``(call(), 0)``, or ``(None, status)`` with a torch_awft error (or a missing file) as one
+    line on stderr; status 2 for usage or configuration errors, else 1."""
+    from torch_awft.errors import ConfigError
+
+    try:
+        return call(), 0
+    except (TorchAWFTError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None, 2 if isinstance(exc, ConfigError) else 1

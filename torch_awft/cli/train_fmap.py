@@ -8,13 +8,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from torch_awft.errors import ConfigError
+from torch_awft.cli._common import _one_line_errors, _run_trainer
 from torch_awft.training.common import console_logging
 from torch_awft.training.fmap import export_model, log, train
 from torch_awft.training.fmap_config import _LOSSES
 
 __all__ = ["build_parser", "main"]
-
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -49,33 +48,30 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(prog).parse_args(argv)
     console_logging(log, args.quiet)
-    from torch_awft.errors import TorchAWFTError
-
-    try:
-        if args.export:
-            if not args.to:
-                print("error: --export needs --to PATH", file=sys.stderr)
-                return 2
-            print(export_model(args.export, args.to, commands=args.command or ()))
-            return 0
-        if args.config is None and not (args.resume and args.out):
-            print("error: --config is required (or --resume with --out)", file=sys.stderr)
+    if args.export:
+        if not args.to:
+            print("error: --export needs --to PATH", file=sys.stderr)
             return 2
-        overrides = {"data_root": args.data_root, "train.epochs": args.epochs,
-                     "train.loss": args.loss, "train.max_minutes": args.max_minutes,
-                     "input": args.input, "device": args.device,
-                     "seed": args.seed, "cache": args.cache, "threads": args.threads}
-        command = " ".join([prog or "python training/train_fmap.py", *argv])
-        res = train(args.config, out=args.out, resume=args.resume, overrides=overrides,
-                    progress=not args.no_progress, stop_after=args.stop_after,
-                    command=command)
-    except (TorchAWFTError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
+        written, status = _one_line_errors(
+            lambda: export_model(args.export, args.to, commands=args.command or ()))
+        if written is not None:
+            print(written)
+        return status
+    overrides = {"data_root": args.data_root, "train.epochs": args.epochs,
+                 "train.loss": args.loss, "train.max_minutes": args.max_minutes,
+                 "input": args.input, "device": args.device,
+                 "seed": args.seed, "cache": args.cache, "threads": args.threads}
+    command = " ".join([prog or "python training/train_fmap.py", *argv])
+    res, status = _run_trainer(args, train, overrides=overrides,
+                               progress=not args.no_progress, stop_after=args.stop_after,
+                               command=command)
+    if res is None:
+        return status
     if not args.quiet:
         print(f"best val err {(res.best or {}).get('val_err', float('nan')):.4f} "
               f"(epoch {(res.best or {}).get('epoch')}); {res.seconds:.1f} s; "
               f"checkpoints in {res.out}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -7,13 +7,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from torch_awft.errors import ConfigError
+from torch_awft.cli._common import _run_trainer
 from torch_awft.training.common import console_logging
 from torch_awft.training.triplet import dist_from_env, log, train
 from torch_awft.training.triplet_config import _MODELS
 
 __all__ = ["build_parser", "main"]
-
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -48,22 +47,12 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
         argv = argv[1:]
     args = build_parser(prog).parse_args(argv)
     console_logging(log, args.quiet)
-    if args.config is None and not args.resume:
-        print("error: --config is required (or --resume with --out)", file=sys.stderr)
-        return 2
-    if args.config is None and args.out is None:
-        print("error: --resume without --config needs --out", file=sys.stderr)
-        return 2
     overrides = {"data_root": args.data_root, "train.epochs": args.epochs, "seed": args.seed,
                  "cache": args.cache, "model": args.model, "threads": args.threads}
-    from torch_awft.errors import TorchAWFTError
-
-    try:
-        res = train(args.config, out=args.out, resume=args.resume, overrides=overrides,
-                    progress=not args.no_progress, stop_after=args.stop_after)
-    except (TorchAWFTError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, ConfigError) else 1  # 2: usage/config, as torch-awft
+    res, status = _run_trainer(args, train, overrides=overrides,
+                               progress=not args.no_progress, stop_after=args.stop_after)
+    if res is None:
+        return status
     if not args.quiet and dist_from_env().is_main:
         b = res.best or {}
         print(f"val CMC@1: untrained {res.baseline.get('cmc1', float('nan')):.4f} -> "
