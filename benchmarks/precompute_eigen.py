@@ -4,6 +4,7 @@ Times, side by side in one run with interleaved repeats (medians reported):
 
 * ``eigsh x9``          plain ARPACK shift-invert eigsh per operator, serial (the baseline)
 * ``eigsh x9 jobs=2``   the same over 2 worker processes
+* ``fast-v1 x9``        the fast method with its earlier settings (session 5), serial
 * ``fast x9``           the fast block-Krylov method, serial, 1 BLAS thread
 * ``fast x9 blas2``     the same with 2 BLAS threads in this process
 * ``fast x9 jobs=2``    the fast method over 2 worker processes (pool start-up included)
@@ -13,12 +14,13 @@ isotropic + α∈{100,300} × θ∈{45,90,135,180}, K = 200), and on a ≈27.5k-
 ``tr_reg_090`` subdivided once: the cotangent W and a synthetic anisotropic variant whose edge
 weights are perturbed symmetrically, zero row sums kept).  Ratios are to ONE plain isotropic
 eigsh of the same mesh.  Errors are against the eigsh baseline: max relative eigenvalue error
-for k ≥ 2 and the largest principal-angle sine between the two K-dimensional eigenspaces.
+for k ≥ 2 and the largest principal-angle sine between the two K-dimensional eigenspaces
+(``--variants`` without ``"eigsh x9"``: one untimed eigsh per operator is the reference).
 
 Usage::
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/precompute_eigen.py \\
-        [--repeats 3] [--k 200] [--skip-large]
+        [--repeats 3] [--k 200] [--skip-large] [--variants "fast-v1 x9,fast x9"]
 
 Prints one JSON object per line (``{"case": ..., "variant": ..., ...}``) and a table.
 """
@@ -84,7 +86,7 @@ def errors(results, baseline, mass):
 
 
 def run_case(case, ops, mass, k, repeats, variants):
-    """Interleaved repeats of every variant; returns the JSON records."""
+    """Interleaved repeats of every variant; returns the JSON records (errors vs eigsh)."""
     times = {name: [] for name in variants}
     unit, outputs = [], {}
     for _ in range(repeats):
@@ -99,7 +101,9 @@ def run_case(case, ops, mass, k, repeats, variants):
     one = statistics.median(unit)
     records = [dict(case=case, variant="eigsh iso x1", n=mass.size, k=k, operators=1,
                     wall_s=round(one, 3), ratio=1.0, runs=[round(x, 3) for x in unit])]
-    base = outputs[next(iter(variants))]
+    base = next((out for name, out in outputs.items() if name.startswith("eigsh x")), None)
+    if base is None:  # reference for the errors only, untimed
+        base = serial("eigsh")(ops, mass, k)
     for name in variants:
         med = statistics.median(times[name])
         ev, st = errors(outputs[name], base, mass)
@@ -128,14 +132,22 @@ def main():
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--k", type=int, default=200)
     p.add_argument("--skip-large", action="store_true", help="skip the ≈27.5k-vertex case")
+    p.add_argument("--variants", help="comma-separated subset of the variants (default: all)")
     args = p.parse_args()
     variants = {
         "eigsh x9": serial("eigsh"),
         "eigsh x9 jobs=2": parallel("eigsh"),
+        "fast-v1 x9": serial("fast-v1"),
         "fast x9": serial("fast"),
         "fast x9 blas2": serial("fast", blas=2),
         "fast x9 jobs=2": parallel("fast"),
     }
+    if args.variants:
+        chosen = [v.strip() for v in args.variants.split(",")]
+        unknown = sorted(set(chosen) - set(variants))
+        if unknown:
+            p.error(f"unknown variants {unknown}; choose from {sorted(variants)}")
+        variants = {name: variants[name] for name in chosen}
     ops, mass = faust_operators()
     records = run_case("faust N=6890", ops, mass, args.k, args.repeats, variants)
     for r in records:

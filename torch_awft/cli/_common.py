@@ -19,7 +19,7 @@ def _add_precompute_args(p: argparse.ArgumentParser) -> None:
                    help="worker processes per shape with --scheduler none (default 1)")
     p.add_argument("--k", type=int, help="eigenpairs per operator (overrides the config)")
     p.add_argument("--frames", choices=["aligned", "reference"], help="frame mode override")
-    p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast"],
+    p.add_argument("--eigen-method", choices=["auto", "eigsh", "dense", "fast", "fast-v1"],
                    help="eigen-solver override (auto: dense for small meshes, else fast; "
                         "eigsh: ARPACK, the parity baseline)")
     _add_repair_arg(p)

@@ -20,7 +20,7 @@ from torch_awft.errors import ConfigError
 __all__ = ["PRECOMPUTE_CONSTRAINTS", "PrecomputeConfig", "load_config"]
 
 _FRAMES = ("aligned", "reference")
-_METHODS = ("auto", "eigsh", "dense", "fast")
+_METHODS = ("auto", "eigsh", "dense", "fast", "fast-v1")
 _DTYPES = ("float32", "float64")
 
 #: Constraints of the precompute parameters, shared by :class:`PrecomputeConfig`, its YAML
@@ -50,7 +50,8 @@ class PrecomputeConfig:
     frames : "aligned" (sign-robust) or "reference" (the authors' sign-dependent average)
     include_isotropic : also compute the isotropic operator (first in the list)
     smoothing : passes of 1-ring smoothing of the curvature tensor (authors: 10)
-    eigen_method : "auto", "eigsh", "dense" or "fast" (see :mod:`torch_awft.geometry.eigen`)
+    eigen_method : "auto", "eigsh", "dense", "fast" or "fast-v1" (see
+        :mod:`torch_awft.geometry.eigen`)
     sigma : shift of the eigen-solve (authors: −1e-5, absolute)
     cache_dtype : storage precision of eigenvectors in the cache
     """

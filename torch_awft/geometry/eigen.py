@@ -3,7 +3,7 @@
 Layer 2 (numpy/scipy only).  The stiffness ``W`` is **negative semidefinite** (sparse (N, N),
 ``W·1 = 0``), the mass ``A = diag(mass)`` lumped and positive.  The authors solve
 ``W φ = μ A φ`` with ``eigs(W, A, K, -1e-5)`` and keep ``λ = |μ|`` ascending with A-orthonormal
-eigenvectors (``Φᵀ A Φ = I``).  Three methods give the same pairs (to solver tolerance):
+eigenvectors (``Φᵀ A Φ = I``).  These methods give the same pairs (to solver tolerance):
 
 ``"eigsh"``
     The parity baseline: ``scipy.sparse.linalg.eigsh(W, k, M=A, sigma, which="LM")`` (ARPACK
@@ -17,7 +17,16 @@ eigenvectors (``Φᵀ A Φ = I``).  Three methods give the same pairs (to solver
     wanted spectrum seen by the Krylov space compared with ``τ ≈ 0``.  Convergence is judged on
     the Ritz residuals of ``C``; completeness (no eigenvalue missed in a cluster, no duplicate)
     is proved by a Sturm count: the number of negative pivots of a symmetric LDLᵀ of
-    ``−W − xA`` equals the number of eigenvalues below ``x``.
+    ``−W − xA`` equals the number of eigenvalues below ``x``.  The shift is placed within ±3 %
+    of ``λ_{0.6k}`` (a power-law model of the count locates it), the guard pairs above ``λ_k``
+    that only place the Sturm cut need a residual of 1e-6, new blocks are orthonormalised by
+    CholQR2.
+``"fast-v1"``
+    The same Krylov method as it was before (session 5: shift within ±10 %, guard pairs at the
+    full tolerance, Householder QR): kept selectable, bit-identical to its earlier results.
+    On FAUST (9 operators, K = 200) it needs 416–440 columns and 2–4 factorisations per
+    operator where ``"fast"`` needs 416–424 and 3–4, ~15–20 % more time
+    (``benchmarks/precompute_eigen.py``, benchmarks/RESULTS.md).
 
 Every result is checked (finite, ascending, backward error of each pair, ``max|ΦᵀAΦ − I|``);
 any failure, including ARPACK/LAPACK/SuperLU exceptions, is raised as
@@ -44,15 +53,48 @@ __all__ = ["DENSE_MAX_N", "METHODS", "eigenpairs", "eigenpairs_many"]
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "eigsh", "dense", "fast")
+METHODS = ("auto", "eigsh", "dense", "fast", "fast-v1")
 DENSE_MAX_N = 1500
 """``"auto"`` uses the dense solver up to this many vertices (and whenever ``3k ≥ N``)."""
 
 _ORTH_TOL = 1e-8  # max |ΦᵀAΦ − I| accepted
 _BACKWARD_TOL = 1e-9  # max normwise backward error accepted
-_BLOCK = 8  # block size of the fast method
-_GUARD = 4  # extra converged Ritz pairs beyond k required by the fast method
-_SHIFT_AT = 0.6  # the fast method's shift τ sits near λ_{0.6k} (measured optimum on FAUST)
+_GUARD = 4  # extra converged Ritz pairs beyond k required by the Krylov methods
+_SHIFT_AT = 0.6  # the Krylov methods' shift τ sits near λ_{0.6k} (measured optimum on FAUST)
+
+
+@dataclass(frozen=True)
+class _Krylov:
+    """Settings of a block Krylov method (``"fast"``, ``"fast-v1"``).
+
+    block : block size b
+    shift_tol : accepted ``|count(τ) − 0.6k|`` as a fraction of k
+    check_at, step_at : first convergence check at ``check_at·k + 2b`` columns, then every
+        ``step_at·k + b`` (both rounded up to whole blocks)
+    cholqr : orthonormalise each new block by CholQR2 (two Cholesky passes, matrix products)
+        instead of Householder QR
+    power_law : locate the shift with a power-law model of the Sturm count (else linear)
+    guard_tol : residual required of the guard pairs above the Sturm cut (they only locate
+        the cut: the count there is exact); None: the solver's tol, like the returned pairs
+    """
+
+    block: int
+    shift_tol: float
+    check_at: float
+    step_at: float
+    cholqr: bool
+    power_law: bool
+    guard_tol: float | None
+
+
+# The solver of session 5 ("fast" until then), kept selectable and bit-identical.
+_FAST_V1 = _Krylov(block=8, shift_tol=0.1, check_at=2.0, step_at=0.06, cholqr=False,
+                   power_law=False, guard_tol=None)
+# The default: the shift within ±3 % of λ_{0.6k} (±10 % costs up to 30 more columns, more
+# than one more factorisation), found by a power-law count model; guard pairs at 1e-6 (8–16
+# fewer columns); CholQR2 blocks; first check at the column count that usually suffices.
+_FAST = _Krylov(block=8, shift_tol=0.03, check_at=2.0, step_at=0.0, cholqr=True,
+                power_law=True, guard_tol=1e-6)
 
 
 @dataclass
@@ -130,25 +172,61 @@ def _factor(K: sp.csr_matrix, a: NDArray, x: float):
     return lu, count
 
 
-def _choose_shift(K, a, k, hint, stats):
-    """Factor ``K − τA`` with τ ≈ λ_{0.6k}: secant steps on the Sturm count, Weyl-law start."""
+def _choose_shift(K, a, k, hint, stats, variant):
+    """Factor ``K − τA`` with τ ≈ λ_{0.6k} located by Sturm counts, from a Weyl-law start.
+
+    ``variant.power_law``: model the count as ``N(τ) ∝ τ^p`` (p = 0.9 until two counts give
+    their log–log slope), which lands within ±3 % of the target in 1–3 factorisations on the
+    anisotropic FAUST operators; otherwise (``"fast-v1"``) ``N ∝ τ``.
+    """
     target = _SHIFT_AT * k
     tau = hint if hint is not None and hint > 0 else 4.0 * math.pi * target / a.sum()
+    seen = []  # (τ, count) with count > 0
     for attempt in range(8):
         lu, count = _factor(K, a, tau)
         stats.factorisations += 1
-        if count is None or abs(count - target) <= max(0.1 * k, 3) or attempt == 7:
+        if count is None or abs(count - target) <= max(variant.shift_tol * k, 3) or attempt == 7:
             break
-        tau *= 4.0 if count == 0 else target / count
+        if count == 0:
+            tau *= 4.0
+            continue
+        if not variant.power_law:
+            tau *= target / count
+            continue
+        seen.append((tau, count))
+        p = 0.9
+        if len(seen) >= 2:
+            (t0, c0), (t1, c1) = seen[-2:]
+            if c0 != c1:
+                p = min(max(math.log(c1 / c0) / math.log(t1 / t0), 0.3), 2.0)
+        tau *= (target / count) ** (1.0 / p)
     return tau, lu
 
 
-def _orthonormalise(P: NDArray, X: NDArray, rng) -> tuple[NDArray, NDArray, NDArray]:
+def _cholqr2(X: NDArray) -> tuple[NDArray, NDArray] | None:
+    """``X = q r`` by two CholQR passes (matrix products only); None if X is ill-conditioned."""
+    r = None
+    for _ in range(2):
+        try:
+            c = np.linalg.cholesky(X.T @ X).T  # upper triangular, X.T X = cᵀ c
+        except np.linalg.LinAlgError:
+            return None
+        d = np.abs(np.diag(c))
+        if d.min() <= 1e-6 * d.max():  # cond(X) ≳ 1e6: CholQR would lose digits
+            return None
+        X = sla.solve_triangular(c, X.T, trans="T", lower=False, check_finite=False).T
+        r = c if r is None else c @ r
+    return X, r
+
+
+def _orthonormalise(P: NDArray, X: NDArray, rng, cholqr: bool = False
+                    ) -> tuple[NDArray, NDArray, NDArray]:
     """Classical Gram–Schmidt of the block X against the orthonormal columns P, then QR.
 
     One pass, and a second ("twice is enough") only if it removed a large part of some
     column.  Returns (h, q, r) with ``X = P h + q r``; columns that X cannot span (breakdown)
-    are replaced by random directions orthogonal to P (r is then ~0 there).
+    are replaced by random directions orthogonal to P (r is then ~0 there).  ``cholqr``:
+    CholQR2 for the final QR when X is well conditioned (else Householder, as without it).
     """
     norm0 = np.linalg.norm(X, axis=0)
     h = P.T @ X
@@ -157,6 +235,9 @@ def _orthonormalise(P: NDArray, X: NDArray, rng) -> tuple[NDArray, NDArray, NDAr
         h2 = P.T @ X
         X -= P @ h2
         h += h2
+    qr = _cholqr2(X) if cholqr else None
+    if qr is not None:
+        return h, qr[0], qr[1]
     q, r = np.linalg.qr(X)
     weak = np.abs(np.diag(r)) <= 1e-12 * max(norm0.max(), 1e-300)
     if weak.any():
@@ -168,19 +249,19 @@ def _orthonormalise(P: NDArray, X: NDArray, rng) -> tuple[NDArray, NDArray, NDAr
     return h, q, r
 
 
-def _solve_fast(W, a, k, tol, seed, hint=None):
+def _solve_fast(W, a, k, tol, seed, hint=None, variant: _Krylov = _FAST_V1):
     """Block Krylov–Rayleigh–Ritz with an interior shift and a Sturm-count completeness check."""
-    n, b = a.size, _BLOCK
+    n, b = a.size, variant.block
     K = (-W).tocsr()
     sq = np.sqrt(a)[:, None]
     stats = _Stats()
-    tau, lu = _choose_shift(K, a, k, hint, stats)
+    tau, lu = _choose_shift(K, a, k, hint, stats, variant)
     stats.shift = tau
 
     want = min(k + _GUARD, n)
     m_max = min(n - b, b * math.ceil((4 * k + 16 * b) / b))
-    m_check = min(m_max, b * math.ceil((2.0 * k + 2 * b) / b))
-    step = b * math.ceil((0.06 * k + b) / b)
+    m_check = min(m_max, b * math.ceil((variant.check_at * k + 2 * b) / b))
+    step = b * math.ceil((variant.step_at * k + b) / b)
     rng = np.random.default_rng(seed)
     Q = np.empty((n, m_max + b), order="F")
     H = np.zeros((m_max + b, m_max))
@@ -196,7 +277,7 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
                 X -= Q[:, j - b:j] @ local[:b]
             local[b:] = Q[:, j:j + b].T @ X
             X -= Q[:, j:j + b] @ local[b:]
-            h, q, r = _orthonormalise(Q[:, :j + b], X, rng)
+            h, q, r = _orthonormalise(Q[:, :j + b], X, rng, variant.cholqr)
             h[max(j - b, 0):j + b] += local[b if j == 0 else 0:]
             H[:j + b, j:j + b] = h
             Q[:, j + b:j + 2 * b] = q
@@ -207,7 +288,10 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
         resid = np.linalg.norm(H[j:j + b, j - b:j] @ Z[j - b:j], axis=0) / np.abs(theta)
         lam = 1.0 / theta + tau
         order = np.argsort(lam)[:want]
-        done = bool(np.all(resid[order] <= tol))
+        # the k returned pairs need tol; the guard pairs above them only place the Sturm cut
+        limit = np.full(order.size, tol)
+        limit[k:] = variant.guard_tol or tol
+        done = bool(np.all(resid[order] <= limit))
         if done:
             # Sturm count in the first clear gap at or after λ_k proves completeness.
             ls = lam[order]
@@ -217,6 +301,9 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
             else:
                 cut = k + int(gaps[0])  # ls[:cut] lie below the gap
                 x = 0.5 * (ls[cut - 1] + ls[cut])
+            if done and cut > k and np.any(resid[order[k:cut]] > tol):
+                done = False  # a cluster straddles λ_k: all pairs below the cut need tol
+            elif done:
                 count = _factor(K, a, x)[1]
                 stats.factorisations += 1
                 if count is None:
@@ -235,8 +322,9 @@ def _solve_fast(W, a, k, tol, seed, hint=None):
         m_check = min(m_max, j + step)
     sel = order[:k]
     Y = Q[:, :j] @ Z[:, sel]
-    log.debug("fast eigen-solve: N=%d k=%d shift=%.6g dim=%d checks=%d factorisations=%d",
-              n, k, stats.shift, stats.dim, stats.checks, stats.factorisations)
+    log.debug("fast eigen-solve (b=%d): N=%d k=%d shift=%.6g dim=%d checks=%d "
+              "factorisations=%d", b, n, k, stats.shift, stats.dim, stats.checks,
+              stats.factorisations)
     return _sorted_pairs(lam[sel], Y / sq)
 
 
@@ -248,7 +336,8 @@ def _verify(W, a, evals, evecs, k, source, method):
         raise _fail(source, f"{method} returned non-finite values")
     if np.any(np.diff(evals) < 0):
         raise _fail(source, f"{method} eigenvalues are not ascending")
-    gram = evecs.T @ (a[:, None] * evecs)
+    scaled = np.sqrt(a)[:, None] * evecs
+    gram = scaled.T @ scaled  # one symmetric rank-k product (BLAS syrk)
     orth = float(np.abs(gram - np.eye(k)).max())
     if orth > _ORTH_TOL:
         raise _fail(source, f"{method} eigenvectors not A-orthonormal (max|ΦᵀAΦ−I|={orth:.2e})")
@@ -281,12 +370,15 @@ def eigenpairs(
     mass : (N,) float, diagonal of the lumped mass ``A`` (strictly positive)
     k : number of eigenpairs, ``1 ≤ k ≤ N``
     method : ``"auto"`` (``"dense"`` if ``N ≤ DENSE_MAX_N`` or ``3k ≥ N``, else ``"fast"``),
-        ``"eigsh"`` (ARPACK parity baseline), ``"dense"`` or ``"fast"`` (module docstring)
+        ``"eigsh"`` (ARPACK parity baseline), ``"dense"``, ``"fast"`` or ``"fast-v1"`` (the
+        fast method's earlier settings; module docstring)
     sigma : shift of ``"eigsh"`` (authors: −1e-5, absolute); the fast method picks its own
-    tol : relative Ritz-residual tolerance of ``"fast"`` (``‖Cy − θy‖ ≤ tol·|θ|``)
+    tol : relative Ritz-residual tolerance of the returned pairs of ``"fast"``/``"fast-v1"``
+        (``‖Cy − θy‖ ≤ tol·|θ|``)
     seed : seed of the start vector(s) (``np.random.default_rng(seed)``)
     source : name of the shape in error messages
-    shift_hint : optional estimate of ``λ_{0.6k}`` for ``"fast"`` (saves factorisations)
+    shift_hint : optional estimate of ``λ_{0.6k}`` for ``"fast"``/``"fast-v1"`` (saves
+        factorisations)
 
     Returns
     -------
@@ -306,15 +398,17 @@ def eigenpairs(
     n = a.size
     if method == "auto":
         method = "dense" if n <= DENSE_MAX_N or 3 * k >= n else "fast"
-    if method in ("eigsh", "fast") and k >= n - 1:
+    if method in ("eigsh", "fast", "fast-v1") and k >= n - 1:
         raise _fail(source, f"method {method!r} needs k < N-1 (k={k}, N={n}); use 'dense'")
     try:
         if method == "dense":
             evals, evecs = _solve_dense(W, a, k)
         elif method == "eigsh":
             evals, evecs = _solve_eigsh(W, a, k, sigma, seed)
+        elif method == "fast-v1":
+            evals, evecs = _solve_fast(W, a, k, tol, seed, shift_hint, _FAST_V1)
         else:
-            evals, evecs = _solve_fast(W, a, k, tol, seed, shift_hint)
+            evals, evecs = _solve_fast(W, a, k, tol, seed, shift_hint, _FAST)
     except SolverError:
         raise
     except ArpackNoConvergence as exc:

@@ -51,7 +51,7 @@ DETECT_CONSTRAINTS = {
     "nms_radius": [Interval(float, 0, None, closed="neither"), None],
     "jobs": [Interval(int, 1, None)],
     "frames": [Options(("aligned", "reference"))],
-    "eigen_method": [Options(("auto", "eigsh", "dense", "fast"))],
+    "eigen_method": [Options(("auto", "eigsh", "dense", "fast", "fast-v1"))],
 }
 
 #: Options of :func:`detect_baseline`.
