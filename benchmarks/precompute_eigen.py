@@ -22,7 +22,8 @@ Usage::
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/precompute_eigen.py \\
         [--repeats 3] [--k 200] [--skip-large] [--variants "fast-v1 x9,fast x9"]
 
-Prints one JSON object per line (``{"case": ..., "variant": ..., ...}``) and a table.
+Prints one JSON object per line (``{"case": ..., "variant": ..., ...}``) and a table, with
+wall and CPU seconds (this process; pool variants: wall only) and both ratios.
 """
 
 from __future__ import annotations
@@ -86,29 +87,40 @@ def errors(results, baseline, mass):
 
 
 def run_case(case, ops, mass, k, repeats, variants):
-    """Interleaved repeats of every variant; returns the JSON records (errors vs eigsh)."""
+    """Interleaved repeats of every variant; returns the JSON records (errors vs eigsh).
+
+    Besides wall time, the CPU time of this process (``time.process_time``; not for the
+    worker-pool variants) is recorded: on a loaded machine it is the steadier measure.
+    """
     times = {name: [] for name in variants}
-    unit, outputs = [], {}
+    cpus = {name: [] for name in variants}
+    unit, unit_cpu, outputs = [], [], {}
     for _ in range(repeats):
         with threadpool_limits(1):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             eigenpairs(ops[0], mass, k, method="eigsh")
             unit.append(time.perf_counter() - t)
+            unit_cpu.append(time.process_time() - c)
         for name, fn in variants.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             outputs[name] = fn(ops, mass, k)
             times[name].append(time.perf_counter() - t)
-    one = statistics.median(unit)
+            cpus[name].append(time.process_time() - c)
+    one, one_cpu = statistics.median(unit), statistics.median(unit_cpu)
     records = [dict(case=case, variant="eigsh iso x1", n=mass.size, k=k, operators=1,
-                    wall_s=round(one, 3), ratio=1.0, runs=[round(x, 3) for x in unit])]
+                    wall_s=round(one, 3), ratio=1.0, cpu_s=round(one_cpu, 3), cpu_ratio=1.0,
+                    runs=[round(x, 3) for x in unit])]
     base = next((out for name, out in outputs.items() if name.startswith("eigsh x")), None)
     if base is None:  # reference for the errors only, untimed
         base = serial("eigsh")(ops, mass, k)
     for name in variants:
         med = statistics.median(times[name])
+        cpu = None if "jobs" in name else statistics.median(cpus[name])
         ev, st = errors(outputs[name], base, mass)
         records.append(dict(case=case, variant=name, n=mass.size, k=k, operators=len(ops),
                             wall_s=round(med, 3), ratio=round(med / one, 2),
+                            cpu_s=None if cpu is None else round(cpu, 3),
+                            cpu_ratio=None if cpu is None else round(cpu / one_cpu, 2),
                             max_rel_eval_err=float(f"{ev:.2e}"), max_sin_theta=float(f"{st:.2e}"),
                             runs=[round(x, 3) for x in times[name]]))
     return records
@@ -160,10 +172,12 @@ def main():
         for r in more:
             print(json.dumps(r), flush=True)
         records += more
-    print(f"\n{'case':<22}{'variant':<18}{'wall s':>8}{'ratio':>7}{'eval err':>10}{'sinΘ':>10}")
+    print(f"\n{'case':<22}{'variant':<18}{'wall s':>8}{'ratio':>7}{'cpu s':>8}{'ratio':>7}"
+          f"{'eval err':>10}{'sinΘ':>10}")
     for r in records:
+        cpu = "" if r["cpu_s"] is None else f"{r['cpu_s']:>8.2f}{r['cpu_ratio']:>7.2f}"
         print(f"{r['case']:<22}{r['variant']:<18}{r['wall_s']:>8.2f}{r['ratio']:>7.2f}"
-              f"{r.get('max_rel_eval_err', 0):>10.1e}{r.get('max_sin_theta', 0):>10.1e}")
+              f"{cpu:>15}{r.get('max_rel_eval_err', 0):>10.1e}{r.get('max_sin_theta', 0):>10.1e}")
 
 
 if __name__ == "__main__":

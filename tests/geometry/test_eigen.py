@@ -73,7 +73,7 @@ def assert_same_pairs(lam, phi, lam_ref, phi_ref, mass, rel=1e-9, cos=1e-8):
 
 
 @pytest.mark.parametrize("which", [0, 1], ids=["jittered", "symmetric"])
-@pytest.mark.parametrize("method", ["eigsh", "fast"])
+@pytest.mark.parametrize("method", ["eigsh", "fast", "fast-v1"])
 def test_methods_agree_with_dense(sphere, which, method):
     W, mass = sphere[which]
     lam_d, phi_d = eigenpairs(W, mass, 80, method="dense")
@@ -84,20 +84,21 @@ def test_methods_agree_with_dense(sphere, which, method):
     assert_same_pairs(lam, phi, lam_d[:k], phi_d[:, :k], mass)
 
 
+@pytest.mark.parametrize("method", ["fast", "fast-v1"])
 @pytest.mark.parametrize("k", [3, 11, 27])
-def test_fast_with_k_inside_a_cluster(sphere, k):
+def test_fast_with_k_inside_a_cluster(sphere, k, method):
     # the symmetric icosphere has eigenvalue clusters of multiplicity 3-5 that these k cut:
     # the k smallest eigenvalues are still returned, complete clusters span the same space
     W, mass = sphere[1]
     lam_d, phi_d = eigenpairs(W, mass, 40, method="dense")
     assert lam_d[k] - lam_d[k - 1] < 1e-8 * lam_d[k]
-    lam, phi = eigenpairs(W, mass, k, method="fast")
+    lam, phi = eigenpairs(W, mass, k, method=method)
     kk = at_gap(lam_d, k - 1)
     np.testing.assert_allclose(lam[1:], lam_d[1:k], rtol=1e-9)
     assert_same_pairs(lam[:kk], phi[:, :kk], lam_d[:kk], phi_d[:, :kk], mass)
 
 
-@pytest.mark.parametrize("method", ["dense", "eigsh", "fast"])
+@pytest.mark.parametrize("method", ["dense", "eigsh", "fast", "fast-v1"])
 def test_properties_and_null_mode(sphere, method):
     W, mass = sphere[0]
     lam, phi = eigenpairs(W, mass, 40, method=method)
@@ -107,6 +108,35 @@ def test_properties_and_null_mode(sphere, method):
     const = phi[:, 0] * np.sign(phi[0, 0]) * np.sqrt(mass.sum())
     assert np.allclose(const, 1.0, atol=1e-8)
     assert np.abs(mass @ phi[:, 1:]).max() < 1e-8  # the others are A-orthogonal to it
+
+
+@pytest.mark.parametrize("hint", [1e-6, 1e6], ids=["far-below", "far-above"])
+def test_fast_recovers_from_a_bad_shift_hint(sphere, hint):
+    # a hint 1e6 times off λ_{0.6k}: the Sturm counts still walk the shift into the range
+    W, mass = sphere[0]
+    lam_d, phi_d = eigenpairs(W, mass, 80, method="dense")
+    k = at_gap(lam_d, 60)
+    lam, phi = eigenpairs(W, mass, k, method="fast", shift_hint=hint * lam_d[k // 2])
+    assert_same_pairs(lam, phi, lam_d[:k], phi_d[:, :k], mass, rel=1e-10)
+
+
+@pytest.mark.parametrize("method", ["fast", "fast-v1"])
+@pytest.mark.parametrize(("planted", "match"), [(1, "did not converge"),
+                                                (-1, "duplicated eigenpair")],
+                         ids=["missed", "duplicated"])
+def test_sturm_count_catches_a_planted_miss(sphere, monkeypatch, method, planted, match):
+    # the inertia at the Sturm cut (counts ≥ k) reports one eigenvalue more (a pair the Ritz
+    # values missed) or one less (a duplicated pair): never returned as a result
+    W, mass = sphere[0]
+    k, real = 40, eigen._factor
+
+    def planted_factor(K, a, x):
+        lu, count = real(K, a, x)
+        return lu, count + planted if count is not None and count >= k else count
+
+    monkeypatch.setattr(eigen, "_factor", planted_factor)
+    with pytest.raises(SolverError, match=match):
+        eigenpairs(W, mass, k, method=method)
 
 
 def test_auto_picks_dense_or_fast(sphere, monkeypatch):
@@ -208,9 +238,10 @@ def assert_parity(lam, phi, mass, e, name):
 
 
 @pytest.mark.parity
-def test_faust_parity_fast_all_operators(faust):
+@pytest.mark.parametrize("method", ["fast", "fast-v1"])
+def test_faust_parity_fast_all_operators(faust, method):
     mass, ops, e = faust
-    results = eigenpairs_many([ops[o] for o in OPERATORS], mass, 200, method="fast",
+    results = eigenpairs_many([ops[o] for o in OPERATORS], mass, 200, method=method,
                               sources=OPERATORS)
     for name, (lam, phi) in zip(OPERATORS, results, strict=True):
         assert_parity(lam, phi, mass, e, name)
@@ -220,3 +251,23 @@ def test_faust_parity_fast_all_operators(faust):
 def test_faust_parity_eigsh_isotropic(faust):
     mass, ops, e = faust
     assert_parity(*eigenpairs(ops["iso"], mass, 200, method="eigsh"), mass, e, "iso")
+
+
+def largest_sine(phi, phi_ref, mass):
+    """Largest principal-angle sine between the A-orthonormal column spaces of phi, phi_ref."""
+    R = phi - phi_ref @ (phi_ref.T @ (mass[:, None] * phi))
+    gram = R.T @ (mass[:, None] * R)
+    return float(np.sqrt(max(0.0, np.linalg.eigvalsh(gram)[-1])))
+
+
+@pytest.mark.parity
+@pytest.mark.parametrize("name", ["iso", "a100_t45", "a300_t90"])
+def test_faust_fast_matches_eigsh(faust, name):
+    # the default solver against ARPACK on the authors' operators: eigenvalues to 1e-10,
+    # the 200-dimensional eigenspaces to a principal-angle sine of 1e-8
+    mass, ops, _ = faust
+    lam0, phi0 = eigenpairs(ops[name], mass, 200, method="eigsh")
+    lam, phi = eigenpairs(ops[name], mass, 200, method="fast")
+    np.testing.assert_allclose(lam[1:], lam0[1:], rtol=1e-10, atol=0)
+    assert lam[0] < 1e-10
+    assert largest_sine(phi, phi0, mass) <= 1e-8
