@@ -353,7 +353,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true",
                     help="print the full results (per-component values, checks, timings) as "
                          "JSON instead of the table")
-    ap.add_argument("--eigen-method", default="auto", choices=["auto", "eigsh", "dense", "fast", "fast-v1"],
+    ap.add_argument("--eigen-method", default="auto",
+                    choices=["auto", "eigsh", "dense", "fast", "fast-v1"],
                     help="precompute's eigen-solver (default auto, as the library)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)

@@ -24,9 +24,9 @@ eigenvectors (``Φᵀ A Φ = I``).  These methods give the same pairs (to solver
 ``"fast-v1"``
     The same Krylov method as it was before (session 5: shift within ±10 %, guard pairs at the
     full tolerance, Householder QR): kept selectable, bit-identical to its earlier results.
-    On FAUST (9 operators, K = 200) it needs 416–440 columns and 2–4 factorisations per
-    operator where ``"fast"`` needs 416–424 and 3–4, ~15–20 % more time
-    (``benchmarks/precompute_eigen.py``, benchmarks/RESULTS.md).
+    On FAUST (9 operators, K = 200) it needs 416–440 columns, 1–2 Rayleigh–Ritz checks and
+    2–4 factorisations per operator where ``"fast"`` needs 416–424, 1 and 3–4: 3–20 % more
+    time (``benchmarks/precompute_eigen.py``, benchmarks/RESULTS.md).
 
 Every result is checked (finite, ascending, backward error of each pair, ``max|ΦᵀAΦ − I|``);
 any failure, including ARPACK/LAPACK/SuperLU exceptions, is raised as
