@@ -17,13 +17,14 @@ eigenvectors (``Φᵀ A Φ = I``).  These methods give the same pairs (to solver
     wanted spectrum seen by the Krylov space compared with ``τ ≈ 0``.  Convergence is judged on
     the Ritz residuals of ``C``; completeness (no eigenvalue missed in a cluster, no duplicate)
     is proved by a Sturm count: the number of negative pivots of a symmetric LDLᵀ of
-    ``−W − xA`` equals the number of eigenvalues below ``x``.  The shift is placed within ±3 %
-    of ``λ_{0.6k}`` (a power-law model of the count locates it), the guard pairs above ``λ_k``
+    ``−W − xA`` equals the number of eigenvalues below ``x``.  The shift has 0.6k ± 0.03k
+    eigenvalues below it (a power-law model of the count locates it), the guard pairs above ``λ_k``
     that only place the Sturm cut need a residual of 1e-6, new blocks are orthonormalised by
     CholQR2.
 ``"fast-v1"``
-    The same Krylov method as it was before (session 5: shift within ±10 %, guard pairs at the
-    full tolerance, Householder QR): kept selectable, bit-identical to its earlier results.
+    The same Krylov method as it was before (session 5: 0.6k ± 0.1k eigenvalues below the
+    shift, guard pairs at the full tolerance, Householder QR): kept selectable, bit-identical
+    to its earlier results.
     On FAUST (9 operators, K = 200) it needs 416–440 columns, 1–2 Rayleigh–Ritz checks and
     2–4 factorisations per operator where ``"fast"`` needs 416–424, 1 and 3–4: 3–20 % more
     time (``benchmarks/precompute_eigen.py``, benchmarks/RESULTS.md).
@@ -90,8 +91,8 @@ class _Krylov:
 # The solver of session 5 ("fast" until then), kept selectable and bit-identical.
 _FAST_V1 = _Krylov(block=8, shift_tol=0.1, check_at=2.0, step_at=0.06, cholqr=False,
                    power_law=False, guard_tol=None)
-# The default: the shift within ±3 % of λ_{0.6k} (±10 % costs up to 30 more columns, more
-# than one more factorisation), found by a power-law count model; guard pairs at 1e-6 (8–16
+# The default: 0.6k ± 0.03k eigenvalues below the shift (± 0.1k costs up to 30 more columns,
+# more than one more factorisation), found by a power-law count model; guard pairs at 1e-6 (8–16
 # fewer columns); CholQR2 blocks; first check at the column count that usually suffices.
 _FAST = _Krylov(block=8, shift_tol=0.03, check_at=2.0, step_at=0.0, cholqr=True,
                 power_law=True, guard_tol=1e-6)
@@ -176,7 +177,7 @@ def _choose_shift(K, a, k, hint, stats, variant):
     """Factor ``K − τA`` with τ ≈ λ_{0.6k} located by Sturm counts, from a Weyl-law start.
 
     ``variant.power_law``: model the count as ``N(τ) ∝ τ^p`` (p = 0.9 until two counts give
-    their log–log slope), which lands within ±3 % of the target in 1–3 factorisations on the
+    their log–log slope), which lands within ± 0.03k of the target in 1–3 factorisations on the
     anisotropic FAUST operators; otherwise (``"fast-v1"``) ``N ∝ τ``.
     """
     target = _SHIFT_AT * k
