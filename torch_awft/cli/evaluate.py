@@ -56,7 +56,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     results = run_evaluation(ds, pairs, methods, args.out, frames=frames, cache=args.cache,
                              geodesic_method=args.geodesic, progress=not args.quiet,
                              pipeline=args.pipeline, fmap_settings=settings,
-                             geodesic_cache=args.geodesic_cache, jobs=args.jobs)
+                             geodesic_cache=args.geodesic_cache, jobs=args.jobs,
+                             descriptor_cache=not args.no_descriptor_cache)
     print(results.markdown())
     print(f"{len(pairs)} pairs, {len(methods)} methods, {time.perf_counter() - t:.1f} s; "
           f"report in {args.out}")

@@ -79,7 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma list of hks,wks,gps,wft,bmm,awft,awft100,awft+head:CKPT")
     p.add_argument("--frames", default="aligned", help="aligned, reference or both (comma)")
     p.add_argument("--data-root", help="data root (default $AWFT_DATA_ROOT)")
-    p.add_argument("--cache", help="precompute cache folder")
+    p.add_argument("--cache", help="precompute cache folder (also keeps the descriptors, in "
+                                   "CACHE/descriptors, for later runs)")
+    p.add_argument("--no-descriptor-cache", action="store_true",
+                   help="describe every shape anew, neither reading nor writing CACHE/descriptors")
     p.add_argument("--geodesic", default="heat", choices=["heat", "exact", "dijkstra"],
                    help="geodesic distances of the error curves (default heat)")
     p.add_argument("--geodesic-cache", help="folder of cached geodesic rows (computed once "

@@ -248,6 +248,15 @@ class ShapeSample:
     @bases.setter
     def bases(self, value: SpectralBases) -> None:
         self._bases = value
+        if value is not None:  # set by hand: the recipe no longer says where they came from
+            self._bases_fn = None
+
+    @property
+    def bases_recipe(self) -> LazyBases | None:
+        """The :class:`LazyBases` (config and cache) that :attr:`bases` come from, without
+        computing them; None when the bases were set by hand or cannot be produced (what the
+        descriptor cache keys on, :func:`torch_awft.nn.descriptor_cache.descriptor_key`)."""
+        return self._bases_fn if isinstance(self._bases_fn, LazyBases) else None
 
     def __repr__(self) -> str:
         return (

@@ -4,9 +4,6 @@ outputs, the bases-cache folder, the learning-rate schedule and resume checks.""
 from __future__ import annotations
 
 import copy
-import functools
-import hashlib
-import importlib
 import json
 import logging
 import math
@@ -21,6 +18,7 @@ import numpy as np
 from torch_awft._atomic import atomic_write
 from torch_awft.errors import ConfigError
 from torch_awft.geometry.config import read_yaml_mapping
+from torch_awft.nn.descriptor_cache import descriptor_code_hash  # moved to nn; old path kept
 
 __all__ = [
     "atomic_npy", "atomic_text", "atomic_torch", "attach_log_file", "console_logging",
@@ -97,25 +95,6 @@ def attach_log_file(log: logging.Logger, out_dir: Path) -> logging.Handler:
     if log.getEffectiveLevel() > logging.INFO:
         log.setLevel(logging.INFO)
     return handler
-
-
-@functools.lru_cache(maxsize=1)
-def descriptor_code_hash() -> str:
-    """Hash of the source of the modules that compute the input descriptors (part of the
-    cached descriptors' keys, so that a code change misses the cache)."""
-    h = hashlib.sha256()
-    for mod in ("torch_awft.nn.descriptors", "torch_awft.geometry.functions",
-                "torch_awft.nn.transform", "torch_awft.nn.windows", "torch_awft.nn._chunks",
-                "torch_awft.nn.layer", "torch_awft.nn.batching", "torch_awft.geometry.curvature",
-                "torch_awft.geometry.precompute", "torch_awft.geometry.eigen",
-                "torch_awft.geometry.laplacian", "torch_awft.geometry.frames",
-                "torch_awft.geometry.mesh"):  # mesh/topology: areas, adjacency, edges
-        path = Path(importlib.import_module(mod).__file__)
-        # a sub-package (geometry/functions/) counts with every module in it
-        files = sorted(path.parent.glob("*.py")) if path.name == "__init__.py" else [path]
-        for file in files:
-            h.update(file.read_bytes())
-    return h.hexdigest()[:16]
 
 
 _CONSOLE_HANDLERS: dict[str, logging.Handler] = {}  # logger name -> the handler added below

@@ -20,7 +20,8 @@ import numpy as np
 
 from torch_awft._atomic import atomic_write
 from torch_awft.errors import ConfigError
-from torch_awft.training.common import descriptor_code_hash, resolve_cache
+from torch_awft.nn.descriptor_cache import descriptor_code_hash
+from torch_awft.training.common import resolve_cache
 
 __all__ = ["make_dataset", "model_code_hash", "prepare_shapes"]
 

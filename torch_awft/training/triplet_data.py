@@ -7,7 +7,6 @@ Layer training.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import sys
 import time
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 
 from torch_awft.errors import ConfigError
-from torch_awft.training.common import atomic_npy, descriptor_code_hash, plain, resolve_cache
+from torch_awft.training.common import resolve_cache
 from torch_awft.training.triplet_config import input_preset, window_operators
 
 __all__ = ["ShapeData", "check_disjoint", "index_pairs", "make_datasets", "prepare_shapes"]
@@ -101,21 +100,6 @@ def check_disjoint(cfg: Mapping[str, Any], train_ds: Any, train_idx: Sequence[in
                           "val.pairs (or synthetic_val subjects / seed)")
 
 
-def _descriptor_key(sample: Any, cfg: Mapping[str, Any], preset: Any) -> str:
-    """Content key of a cached input descriptor: mesh bytes, preset, precompute parameters
-    and the source of the modules that compute it (so that a code change misses)."""
-    from torch_awft.geometry.cache import cache_key
-    from torch_awft.nn.descriptors import preset_config
-
-    params = {
-        "what": "training-input-descriptor", "version": 1, "frames": cfg["frames"],
-        "preset": plain(dataclasses.asdict(preset)),
-        "precompute": preset_config(preset, cfg["frames"]).to_dict(),
-        "code": descriptor_code_hash(),
-    }
-    return cache_key(sample.mesh.vertices, sample.mesh.faces, params)
-
-
 def prepare_shapes(
     dataset: Any,
     indices: Sequence[int],
@@ -130,12 +114,16 @@ def prepare_shapes(
 
     from torch_awft.data.triplets import EdgeGeodesics
     from torch_awft.nn.batching import collate_bases
-    from torch_awft.nn.descriptors import compute_descriptor, preset_functions
+    from torch_awft.nn.descriptor_cache import DescriptorCache, descriptor_key
+    from torch_awft.nn.descriptors import compute_descriptor, preset_config, preset_functions
 
     preset = input_preset(cfg)
     window = cfg["model"] == "learned_window"
     cache = resolve_cache(cfg["cache"])
-    dcache = cache / "descriptors" if cache is not None and cfg["descriptor_cache"] else None
+    dcache = (DescriptorCache(cache / "descriptors")
+              if cache is not None and cfg["descriptor_cache"] else None)
+    # the datasets' bases come from this config through a cache of its dtype (make_datasets)
+    bases_config = preset_config(preset, cfg["frames"])
     out: dict[int, ShapeData] = {}
     indices = list(indices)
     t0 = time.perf_counter()
@@ -146,24 +134,17 @@ def prepare_shapes(
         s = dataset[i]
         if s.vts is None:
             raise ConfigError(f"{s.name}: no correspondence rows (vts); cannot train on it")
-        d = bases = None
-        path = None
-        if dcache is not None:
-            path = dcache / f"{_descriptor_key(s, cfg, preset)}.npy"
-            if path.is_file():
-                try:
-                    d = np.load(path, allow_pickle=False)
-                    if d.shape[0] != s.n_vertices or not np.isfinite(d).all():
-                        d = None
-                except (OSError, ValueError):
-                    d = None
-        if d is None or window:
-            bases = s.bases.truncate(preset.k)
-        if d is None:
-            d, _ = compute_descriptor(s.mesh, preset, frames=cfg["frames"], bases=bases)
-            d = np.asarray(d, np.float32)
-            if path is not None:
-                atomic_npy(path, d)
+        bases = s.bases.truncate(preset.k) if window else None
+
+        def describe(s=s, bases=bases):
+            b = s.bases.truncate(preset.k) if bases is None else bases
+            return compute_descriptor(s.mesh, preset, frames=cfg["frames"], bases=b)[0]
+
+        if dcache is None:
+            d = np.asarray(describe(), np.float32)
+        else:
+            key = descriptor_key(s.mesh, preset, cfg["frames"], bases_config)
+            d = dcache.get(key, s.n_vertices, describe, dtype=np.float32)
         rec = ShapeData(
             name=s.name, n_vertices=s.n_vertices, area=float(s.mesh.area),
             vts=np.asarray(s.vts, np.int64),

@@ -118,6 +118,7 @@ def run_evaluation(
     pipeline: str | Sequence[str] = "nn",
     fmap_settings: Any = None,
     jobs: int = 1,
+    descriptor_cache: Any = True,
 ) -> Any:
     """Describe the shapes in ``index_pairs`` with every method, evaluate, write the report.
 
@@ -131,7 +132,8 @@ def run_evaluation(
     ``fmap_settings`` is a :class:`~torch_awft.spectral.fmaps.FmapSettings` (defaults if None).
     ``jobs`` worker processes describe the shapes and evaluate the ``nn`` pipeline, one
     target shape (geodesic rows) per task (:func:`~torch_awft.eval.report.evaluate_methods`);
-    the map pipelines run in this process.
+    the map pipelines run in this process.  ``descriptor_cache`` is
+    :func:`describe_samples`'s (default: ``<cache>/descriptors`` when ``cache`` is given).
 
     Writes ``curves.csv``, ``pairs.csv``, ``summary.csv``, ``summary.md``, ``timing.json``
     (with seconds per pair of each map pipeline) and PNG figures to ``out``; returns the
@@ -157,7 +159,7 @@ def run_evaluation(
         if not todo:
             continue
         got = describe_samples([samples[i] for i in used], todo, frames=fr, cache=cache,
-                               progress=progress, jobs=jobs)
+                               progress=progress, jobs=jobs, descriptor_cache=descriptor_cache)
         for m, d in got.items():
             label = m.split(":", 1)[0]  # "awft+head:PATH" is reported as "awft+head"
             name = f"{label}[{fr}]" if (len(frames) > 1 and m in aniso) else label
