@@ -198,6 +198,53 @@ def test_twp_weights_and_modulation_matrices(shape):
     np.testing.assert_allclose(m[0, 0, 2].numpy(), np.eye(evecs.shape[2]), atol=1e-10)
 
 
+@pytest.mark.parametrize("k", [1, 3, 7, 20])
+@pytest.mark.parametrize("chunk_size", [None, 7])
+def test_modulation_matrices_equal_the_direct_einsum(k, chunk_size):
+    """The upper-triangle row blocks, mirrored and accumulated over vertex chunks, give the
+    direct float64 product Φᵀ diag(a∘f) Φ (K not a multiple of the block count, K below it,
+    several chunks, two shapes), exactly symmetric."""
+    shapes = [random_shape(s, n=45, k=k, n_ops=3) for s in (3, 4)]
+    evecs = torch.stack([_t(e) for e, _, _ in shapes])  # (2, 3, 45, K)
+    mass = torch.stack([_t(m) for _, _, m in shapes])
+    f = torch.as_tensor(np.random.default_rng(5).standard_normal((2, 45, 4)))
+    c = modulation_matrices(evecs, mass, f, chunk_size=chunk_size)
+    ref = torch.einsum("bonk,bnf,bonl->bofkl", evecs, mass[..., None] * f, evecs)
+    assert c.shape == ref.shape == (2, 3, 4, k, k)
+    assert torch.equal(c, c.transpose(-1, -2))
+    scale = ref.abs().amax(dim=(-1, -2), keepdim=True)
+    assert ((c - ref).abs() / scale).max() < 1e-13
+    flat = modulation_matrices(evecs, mass, f, chunk_size=chunk_size, flat=True)
+    assert torch.equal(flat, c.permute(0, 1, 3, 2, 4).reshape(2, 3, k, 4 * k))
+
+
+def test_transform_without_autograd_equals_with_autograd(shape):
+    """Without autograd the chunks share reused product buffers: the result must be the one
+    autograd's fresh tensors give, bit for bit (several chunks, coefficients and TWP)."""
+    evecs, evals, mass, f, taus = shape
+    args = (_t(evecs), _t(evals), _t(mass))
+    kw = dict(taus=taus, chunk_size=9)
+    with torch.no_grad():
+        p0 = total_weighted_power(*args, _t(f), **kw)
+        s0 = awft_coefficients(*args, _t(f), **kw)
+    fg = _t(f).requires_grad_(True)
+    p1 = total_weighted_power(*args, fg, **kw)
+    s1 = awft_coefficients(*args, fg, **kw)
+    assert p1.requires_grad and torch.equal(p0, p1.detach())
+    assert torch.equal(s0, s1.detach())
+    # and the descriptor is the direct einsum formula of spec §10 (float64)
+    phi, lam, a, ff = (_t(x) for x in (evecs, evals, mass, f))
+    g = heat_window(lam[None], a.sum()[None], torch.as_tensor(taus, dtype=torch.float64))[0]
+    c = torch.einsum("onk,nf,onl->ofkl", phi, a[:, None] * ff, phi)
+    norm = torch.einsum("onk,otk->ont", phi**2, g**2).sqrt()  # c_j per operator and τ
+    s = torch.einsum("onk,otk,ofkl->otfnl", phi, g, c) * a.sum().sqrt() / norm.permute(
+        0, 2, 1)[:, :, None, :, None]
+    w = lam**2 / (lam**2).sum(-1, keepdim=True)
+    p = torch.einsum("otfnl,ol->ntof", s**2, w).reshape(mass.size, -1)
+    p = p / p.norm(dim=0)
+    assert ((p0 - p).abs().max() / p.abs().max()) < 1e-12
+
+
 def test_translated_windows_have_unit_rows_and_zero_padding():
     phi = torch.randn(1, 1, 5, 4, dtype=torch.float64)
     phi[0, 0, 3] = 0.0

@@ -107,7 +107,8 @@ def _coefficient_blocks(
     K × T·F·K right-hand side) and ``scale = m ρ / c`` of shape (g, O, n, T, F) in float64, so
     that the coefficients are ``S = scale[..., None] * y``. ``fn`` returns a tensor with the
     batch on axis 0 and the vertices on ``vertex_dim``; chunks past a shape's last valid vertex
-    are zero and are filled in without being computed.
+    are zero and are filled in without being computed. Without autograd the products of all
+    chunks share one buffer, so ``fn`` must return a new tensor, not a view of ``y``.
     """
     b, o, n, k = evecs.shape
     t = window.shape[2]
@@ -116,8 +117,15 @@ def _coefficient_blocks(
                               evecs.element_size())
     valid = _valid_lengths(mask, b, n)
 
-    def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor) -> Tensor:
-        y = (phi @ rhs).reshape(phi.shape[0], o, phi.shape[2], t, nf, k)
+    def one(phi: Tensor, window: Tensor, rho: Tensor, rhs: Tensor, m: Tensor,
+            y_buf: Tensor | None = None) -> Tensor:
+        g, _, rows_here, _ = phi.shape
+        if y_buf is None:
+            y = phi @ rhs
+        else:  # into one reused buffer: no fresh 32 MB temporary (and its page faults) per chunk
+            y_out = y_buf[: g * o * rows_here * t * nf * k].view(g, o, rows_here, t * nf * k)
+            y = torch.matmul(phi, rhs, out=y_out)
+        y = y.reshape(g, o, rows_here, t, nf, k)
         scale = vertex_scales(phi, window, rho, window_norm)[..., None] * m[:, :, None]
         return fn(y, scale)
 
@@ -128,6 +136,10 @@ def _coefficient_blocks(
         rhs, m = _windowed_rhs(cflat[sl], window[sl])
         args = (window[sl], rho[sl], rhs, m)
         end = max(valid[sl])
+        y_buf = None
+        if not (torch.is_grad_enabled() and any(x.requires_grad for x in (evecs, rhs, m))):
+            g = evecs[sl].shape[0]
+            y_buf = evecs.new_empty(g * o * min(rows, max(end, 1)) * t * nf * k)
         parts = []
         for s0 in range(0, end, rows):
             phi = evecs[sl, :, s0 : min(s0 + rows, end)]
@@ -136,7 +148,7 @@ def _coefficient_blocks(
 
                 parts.append(_ckpt(one, phi, *args, use_reentrant=False))
             else:
-                parts.append(one(phi, *args))
+                parts.append(one(phi, *args, y_buf))
         if end < n or not parts:
             like = parts[0] if parts else fn(*_empty_chunk(evecs[sl], t, nf))
             shape = list(like.shape)

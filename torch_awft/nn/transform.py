@@ -47,6 +47,7 @@ this module is the one import path of all the transform's public names.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -160,13 +161,18 @@ def modulation_matrices(
 ) -> Tensor:
     """``C_f = Φᵀ diag(a ∘ f) Φ`` for every operator and function, accumulated over vertex chunks.
 
+    Each ``C_f`` is symmetric, so only its upper triangle is computed: the rows are split into
+    :data:`_SYMMETRIC_ROW_BLOCKS` blocks and block ``[r, r')`` is multiplied with the columns
+    ``l ≥ r`` only (about 5/8 of the full product's work with 4 blocks); the result is the
+    upper triangle mirrored, exactly symmetric.
+
     Parameters
     ----------
     evecs : Tensor of shape (B, O, N, K)
     mass : Tensor of shape (B, N)
     f : Tensor of shape (B, N, F)
     chunk_size : int, optional
-        Vertices per chunk (default: bounded by ``max_chunk_elements`` for the (B,O,n,F,K)
+        Vertices per chunk (default: bounded by ``max_chunk_elements`` for the (B,O,n,K,F)
         temporary).
     max_chunk_elements : int
         Bound on that temporary, in float64 elements (8 bytes; twice as many in float32).
@@ -182,21 +188,60 @@ def modulation_matrices(
     af = mass.to(evecs.dtype)[..., None] * f.to(evecs.dtype)  # (B, N, F)
     group, rows = _chunk_plan(b, n, o * nf * k, max_chunk_elements, chunk_size,
                               evecs.element_size())
+    spans = _row_blocks(k)
+    reuse = not (torch.is_grad_enabled() and (evecs.requires_grad or af.requires_grad))
     groups = []
     for b0 in range(0, b, group):
         phis, afs = evecs[b0 : b0 + group], af[b0 : b0 + group]
         g = phis.shape[0]
-        acc = evecs.new_zeros(g, o, k, nf * k)
+        # acc[i]: rows starts[i] .. starts[i+1] of every C_f, columns l >= starts[i], in the
+        # (l, f) layout of x below: a column range of x is then a strided view, not a copy
+        acc = [evecs.new_zeros(g, o, r1 - r0, (k - r0) * nf) for r0, r1 in spans]
+        x_buf = evecs.new_empty(g * o * rows * k * nf) if reuse else None
         for s in range(0, n, rows):
             phi = phis[:, :, s : s + rows]  # (g, O, n, K)
-            x = phi[:, :, :, None, :] * afs[:, None, s : s + rows, :, None]  # (g, O, n, F, K)
-            # accumulated in place: no fresh (g, O, K, F·K) sum per chunk
-            acc.add_(phi.transpose(-1, -2) @ x.reshape(g, o, phi.shape[2], nf * k))
-        groups.append(acc)
-    acc = torch.cat(groups) if len(groups) > 1 else groups[0]  # (B, O, K, F*K)
+            m = phi.shape[2]
+            left, right = phi[:, :, :, :, None], afs[:, None, s : s + rows, None, :]
+            if x_buf is None:
+                x = left * right  # (g, O, n, K, F)
+            else:  # no fresh 32 MB temporary per chunk (its page faults cost ~10 % here)
+                x = torch.mul(left, right, out=x_buf[: g * o * m * k * nf].view(g, o, m, k, nf))
+            x = x.view(g, o, m, k * nf)
+            for a, (r0, r1) in zip(acc, spans, strict=True):
+                a.add_(phi[..., r0:r1].transpose(-1, -2) @ x[..., r0 * nf :])
+        groups.append(_mirror_upper(acc, spans, nf))
+    c = torch.cat(groups) if len(groups) > 1 else groups[0]  # (B, O, K, K, F): [k, l, f]
     if flat:
-        return acc
-    return acc.reshape(b, o, k, nf, k).permute(0, 1, 3, 2, 4)
+        return c.permute(0, 1, 2, 4, 3).reshape(b, o, k, nf * k)
+    return c.permute(0, 1, 4, 2, 3)
+
+
+#: Row blocks of the upper-triangle product in :func:`modulation_matrices`: with b blocks the
+#: work is (b + 1) / (2 b) of the full product (5/8 for 4); more blocks mean thinner matmuls.
+_SYMMETRIC_ROW_BLOCKS = 2
+
+
+def _row_blocks(k: int) -> list[tuple[int, int]]:
+    """The row ranges ``[r0, r1)`` of :data:`_SYMMETRIC_ROW_BLOCKS` near-equal blocks of ``k``."""
+    nb = max(1, min(_SYMMETRIC_ROW_BLOCKS, k))
+    starts = [round(i * k / nb) for i in range(nb + 1)]
+    return list(itertools.pairwise(starts))
+
+
+def _mirror_upper(acc: list[Tensor], spans: list[tuple[int, int]], nf: int) -> Tensor:
+    """The symmetric ``(g, O, K, K, F)`` matrices ``[k, l, f]`` from their row blocks.
+
+    ``acc[i]`` holds the rows ``spans[i]`` and the columns ``l ≥ spans[i][0]`` in the
+    ``(l, f)`` layout; the entries with ``l ≥ k`` are kept and mirrored below the diagonal.
+    """
+    g, o = acc[0].shape[:2]
+    k = spans[-1][1]
+    full = acc[0].new_zeros(g, o, k, k, nf)
+    for a, (r0, r1) in zip(acc, spans, strict=True):
+        full[:, :, r0:r1, r0:] = a.view(g, o, r1 - r0, k - r0, nf)
+    idx = torch.arange(k, device=full.device)
+    upper = (idx[None, :] >= idx[:, None])[:, :, None]  # (K, K, 1): l >= k
+    return torch.where(upper, full, full.transpose(2, 3))
 
 
 def _prepare(

@@ -1,6 +1,11 @@
 """Mesh file readers: OFF / PLY / OBJ / STL through trimesh (``process=False``, vertex order
 kept) and MATLAB ``.mat`` shapes (``X, Y, Z, TRIV``; v5/v7 via scipy, v7.3 via h5py).
 
+Binary triangle PLY files of the plain layout (a ``vertex`` element of scalar properties with
+x, y, z, then a ``face`` element whose one property is a list of 3 indices) are read directly
+with numpy: the same arrays trimesh returns, without importing trimesh (about 1 s of a cold
+``describe``, benchmarks/RESULTS.md). Anything else goes to trimesh, errors included.
+
 Layer 2 (numpy / scipy / trimesh only). Each reader returns raw ``(vertices, faces)`` arrays;
 :func:`~torch_awft.geometry.mesh.load_mesh` validates them.
 """
@@ -160,7 +165,72 @@ def _declared_counts(path: Path) -> tuple[int | None, int | None]:
     return None, None
 
 
+#: PLY scalar types and their numpy codes (the names of the PLY 1.0 spec and their aliases).
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _read_plain_binary_ply(path: Path) -> tuple[NDArray, NDArray] | None:
+    """``(vertices (N, 3) float64, faces (F, 3) int64)`` of a binary PLY of the plain layout
+    (module docstring), or ``None`` for any other file (the caller then uses trimesh)."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError:
+        return None
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        return None
+    body = data.find(b"\n", end) + 1
+    lines = [ln.split() for ln in data[:end].decode("ascii", "replace").splitlines()[1:]]
+    lines = [ln for ln in lines if ln and ln[0] not in ("comment", "obj_info")]
+    if not lines or lines[0][:2] not in (["format", "binary_little_endian"],
+                                         ["format", "binary_big_endian"]):
+        return None
+    order = "<" if lines[0][1] == "binary_little_endian" else ">"
+    elements: list[tuple[str, int, list[list[str]]]] = []
+    for ln in lines[1:]:
+        if ln[0] == "element" and len(ln) == 3 and ln[2].isdigit():
+            elements.append((ln[1], int(ln[2]), []))
+        elif ln[0] == "property" and elements:
+            elements[-1][2].append(ln[1:])
+        else:
+            return None
+    if [e[0] for e in elements] != ["vertex", "face"]:
+        return None
+    (_, nv, vprops), (_, nf, fprops) = elements
+    if any(len(pr) != 2 or pr[0] not in _PLY_TYPES for pr in vprops):
+        return None
+    names = [pr[1] for pr in vprops]
+    if len(set(names)) != len(names) or not {"x", "y", "z"} <= set(names):
+        return None
+    if (len(fprops) != 1 or len(fprops[0]) != 4 or fprops[0][0] != "list"
+            or fprops[0][3] not in ("vertex_indices", "vertex_index")
+            or fprops[0][1] not in _PLY_TYPES or fprops[0][2] not in _PLY_TYPES
+            or _PLY_TYPES[fprops[0][2]][0] == "f"):
+        return None
+    vtype = np.dtype([(pr[1], order + _PLY_TYPES[pr[0]]) for pr in vprops])
+    ftype = np.dtype([("n", order + _PLY_TYPES[fprops[0][1]]),
+                      ("i", order + _PLY_TYPES[fprops[0][2]], (3,))])
+    if body == 0 or len(data) != body + nv * vtype.itemsize + nf * ftype.itemsize:
+        return None  # polygons, a truncated file or trailing bytes: trimesh decides
+    v = np.frombuffer(data, vtype, nv, body)
+    f = np.frombuffer(data, ftype, nf, body + nv * vtype.itemsize)
+    if not np.all(f["n"] == 3):
+        return None
+    vertices = np.stack([v[c].astype(np.float64) for c in ("x", "y", "z")], axis=1)
+    return vertices, f["i"].astype(np.int64)
+
+
 def _read_trimesh_file(path: Path, source: str) -> tuple[NDArray, NDArray]:
+    if path.suffix.lower() == ".ply":
+        plain = _read_plain_binary_ply(path)
+        if plain is not None:
+            return plain
     import trimesh
 
     kwargs: dict[str, Any] = {"process": False, "force": "mesh"}
