@@ -31,9 +31,10 @@ def lumped_mass(vertices: NDArray, faces: NDArray) -> NDArray[np.float64]:
     return np.bincount(faces.ravel(), weights=third, minlength=vertices.shape[0])
 
 
-def _stiffness(vertices: NDArray, faces: NDArray, tensors: NDArray | None) -> sp.csr_matrix:
-    """Assemble W from per-face edge-space tensors ``(F, 3, 3)`` (None: the identity)."""
-    n = vertices.shape[0]
+def _face_geometry(vertices: NDArray, faces: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """What W(α, θ) needs of the mesh alone, shared by all its operators: the unit edge
+    opposite each corner, oriented c+1 → c+2, (F, 3, 3), and the sine and cotangent of the
+    interior angles, (F, 3) each."""
     corners = vertices[faces]  # (F, 3, 3): corner, xyz
     # unit edge leaving corner c towards c+1 and towards c+2; interior angle at c
     fwd = np.roll(corners, -1, axis=1) - corners
@@ -42,17 +43,30 @@ def _stiffness(vertices: NDArray, faces: NDArray, tensors: NDArray | None) -> sp
     fwd /= np.maximum(np.linalg.norm(fwd, axis=2, keepdims=True), tiny)
     bwd /= np.maximum(np.linalg.norm(bwd, axis=2, keepdims=True), tiny)
     angle = np.arccos(np.clip((fwd * bwd).sum(axis=2), -1.0, 1.0))  # (F, 3)
-    sin, cot = np.sin(angle), 1.0 / np.tan(angle)
-    # unit edge opposite corner c, oriented c+1 → c+2
-    opposite = np.roll(fwd, -1, axis=1)
+    return np.roll(fwd, -1, axis=1), np.sin(angle), 1.0 / np.tan(angle)
+
+
+def _dot3(a: NDArray, b: NDArray) -> NDArray:
+    """Row-wise dot product of (F, 3) arrays, summed left to right exactly as numpy's
+    ``(a * b).sum(axis=1)`` does, in five whole-array operations instead of a short-axis
+    reduction (several times slower at this shape)."""
+    return (a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]) + a[:, 2] * b[:, 2]
+
+
+def _stiffness(vertices: NDArray, faces: NDArray, tensors: NDArray | None,
+               geometry: tuple[NDArray, NDArray, NDArray] | None = None) -> sp.csr_matrix:
+    """Assemble W from per-face edge-space tensors ``(F, 3, 3)`` (None: the identity);
+    ``geometry`` is :func:`_face_geometry` of the mesh when the caller already has it."""
+    n = vertices.shape[0]
+    opposite, sin, cot = _face_geometry(vertices, faces) if geometry is None else geometry
     h_opp = opposite if tensors is None else np.einsum("fij,fcj->fci", tensors, opposite)
 
     rows, cols, vals = [], [], []
     for c in range(3):  # the three cyclic rotations (i1, i2, i3) of each face
         c2, c3 = (c + 1) % 3, (c + 2) % 3
         i1, i2 = faces[:, c], faces[:, c2]
-        off = -0.5 * (h_opp[:, c] * opposite[:, c2]).sum(axis=1) / sin[:, c3]
-        diag = -0.5 * (h_opp[:, c] * opposite[:, c]).sum(axis=1) * (cot[:, c2] + cot[:, c3])
+        off = -0.5 * _dot3(h_opp[:, c], opposite[:, c2]) / sin[:, c3]
+        diag = -0.5 * _dot3(h_opp[:, c], opposite[:, c]) * (cot[:, c2] + cot[:, c3])
         rows += [i1, i2, i1]
         cols += [i2, i1, i1]
         vals += [off, off, diag]
@@ -82,8 +96,16 @@ def anisotropic_stiffness(
     frames : FaceFrames (already rotated by θ)
     alpha : float ≥ 0, anisotropy; ``1/(1+α)`` is the edge-space weight on ``umin``.
     """
+    return _anisotropic_stiffness(vertices, faces, frames, alpha)
+
+
+def _anisotropic_stiffness(vertices: NDArray, faces: NDArray, frames: FaceFrames, alpha: float,
+                           geometry: tuple[NDArray, NDArray, NDArray] | None = None
+                           ) -> sp.csr_matrix:
+    """:func:`anisotropic_stiffness`, with the mesh's :func:`_face_geometry` if computed."""
     umin, umax = frames.umin, frames.umax
     tensors = (umin[:, :, None] * umin[:, None, :]) / (1.0 + alpha) + (
         umax[:, :, None] * umax[:, None, :]
     )
-    return _stiffness(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), tensors)
+    return _stiffness(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), tensors,
+                      geometry)

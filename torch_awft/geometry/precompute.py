@@ -24,7 +24,12 @@ from torch_awft.geometry.config import PRECOMPUTE_CONSTRAINTS, PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.eigen import eigenpairs_many
 from torch_awft.geometry.frames import face_directions, face_frames
-from torch_awft.geometry.laplacian import anisotropic_stiffness, cotangent_stiffness, lumped_mass
+from torch_awft.geometry.laplacian import (
+    _anisotropic_stiffness,
+    _face_geometry,
+    _stiffness,
+    lumped_mass,
+)
 from torch_awft.geometry.mesh import Mesh, load_mesh
 
 __all__ = ["key_params", "operator_configs", "precompute", "stiffness_matrices"]
@@ -101,16 +106,19 @@ def stiffness_matrices(
     v, f = mesh.vertices, mesh.faces_oriented
     out = []
     directions = curvature = None
+    # the edges and angles are the mesh's: computed once for all operators
+    geometry = _face_geometry(np.asarray(v, np.float64), np.asarray(f, np.int64))
     for c in configs:
         if c.isotropic:
-            out.append(cotangent_stiffness(v, f))
+            out.append(_stiffness(np.asarray(v, np.float64), np.asarray(f, np.int64), None,
+                                  geometry))
             continue
         if directions is None:
             mode = "reference" if frames == "reference" else "robust"
             curvature = principal_curvature(v, f, smoothing=smoothing, mode=mode)
             directions = face_directions(v, f, curvature, frames)  # type: ignore[arg-type]
         fr = face_frames(v, f, curvature, c.theta, frames, directions)  # type: ignore[arg-type]
-        out.append(anisotropic_stiffness(v, f, fr, c.alpha))
+        out.append(_anisotropic_stiffness(v, f, fr, c.alpha, geometry))
     return out
 
 
