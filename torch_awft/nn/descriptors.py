@@ -189,18 +189,21 @@ def preset_functions(preset: str | DescriptorPreset, mesh: Mesh, bases: Spectral
             curv = principal_curvature(mesh.vertices, mesh.faces, 10, mode="reference")
         else:
             curv = principal_curvature(mesh.vertices, mesh.faces_oriented, 10, mode="robust")
-    cols = []
-    for name in p.functions:
-        if name == "logH":  # the saliency input function (default offset, protocols §2.1)
-            cols.append(fn.log_curvature(np.abs(curv.mean)))
-        else:
-            cols.append(fn.input_functions(
-                [name], evals=evals, evecs=evecs, mass=bases.mass,
-                kmin=None if curv is None else curv.kmin,
-                kmax=None if curv is None else curv.kmax,
-                normals=None if curv is None else curv.normal, vertices=mesh.vertices,
-            )[:, 0])
-    return np.stack(cols, axis=1)
+    # one input_functions call for all of them: what they share (the geometry vectors of
+    # geovec3 and geovec4) is computed once
+    names = [name for name in p.functions if name != "logH"]
+    table = {}
+    if names:
+        values = fn.input_functions(
+            names, evals=evals, evecs=evecs, mass=bases.mass,
+            kmin=None if curv is None else curv.kmin,
+            kmax=None if curv is None else curv.kmax,
+            normals=None if curv is None else curv.normal, vertices=mesh.vertices,
+        )
+        table = {name: values[:, i] for i, name in enumerate(names)}
+    if "logH" in p.functions:  # the saliency input function (default offset, protocols §2.1)
+        table["logH"] = fn.log_curvature(np.abs(curv.mean))
+    return np.stack([table[name] for name in p.functions], axis=1)
 
 
 def _names(p: DescriptorPreset, n_freq: int) -> list[str]:
