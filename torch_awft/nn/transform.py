@@ -16,9 +16,9 @@ cheaper O(N·K²) form given at the end of spec §10:
     \\qquad \\text{channel} = P_f / \\|P_f\\|_2 .
 
 No N×N tensor is ever formed. Per (b, o) the work is two matmuls: ``C = Φᵀ [a∘f_1 ∘ Φ | …]``
-(K × F·K, accumulated over vertex chunks) and, per chunk of n vertices,
-``Y = Φ_chunk @ [diag(ĝ_t) C_f]_{t,f}`` (n × T·F·K); the per-vertex factor ρ/c_j is applied
-afterwards in float64. Cost O(B·O·N·K²·F·(T+1)), memory bounded by the chunk size.
+(K × F·K, accumulated over vertex chunks; only its upper triangle, C_f being symmetric)
+and, per chunk of n vertices, ``Y = Φ_chunk @ [diag(ĝ_t) C_f]_{t,f}`` (n × T·F·K); the
+per-vertex factor ρ/c_j is applied afterwards in float64. Cost O(B·O·N·K²·F·(T+1)), memory bounded by the chunk size.
 
 Shapes (batched form; every function also accepts the unbatched form without the leading B):
 
@@ -163,8 +163,9 @@ def modulation_matrices(
 
     Each ``C_f`` is symmetric, so only its upper triangle is computed: the rows are split into
     :data:`_SYMMETRIC_ROW_BLOCKS` blocks and block ``[r, r')`` is multiplied with the columns
-    ``l ≥ r`` only (about 5/8 of the full product's work with 4 blocks); the result is the
-    upper triangle mirrored, exactly symmetric.
+    ``l ≥ r`` only (3/4 of the full product's work with 2 blocks); the result is the upper
+    triangle mirrored, exactly symmetric (the full product is symmetric only up to rounding:
+    the entries below the diagonal differ from it by an ulp or so).
 
     Parameters
     ----------
@@ -194,8 +195,8 @@ def modulation_matrices(
     for b0 in range(0, b, group):
         phis, afs = evecs[b0 : b0 + group], af[b0 : b0 + group]
         g = phis.shape[0]
-        # acc[i]: rows starts[i] .. starts[i+1] of every C_f, columns l >= starts[i], in the
-        # (l, f) layout of x below: a column range of x is then a strided view, not a copy
+        # acc[i]: rows spans[i] of every C_f, columns l >= spans[i][0], in the (l, f) layout
+        # of x below: a column range of x is then a strided view, not a copy
         acc = [evecs.new_zeros(g, o, r1 - r0, (k - r0) * nf) for r0, r1 in spans]
         x_buf = evecs.new_empty(g * o * rows * k * nf) if reuse else None
         for s in range(0, n, rows):
@@ -217,7 +218,8 @@ def modulation_matrices(
 
 
 #: Row blocks of the upper-triangle product in :func:`modulation_matrices`: with b blocks the
-#: work is (b + 1) / (2 b) of the full product (5/8 for 4); more blocks mean thinner matmuls.
+#: work is (b + 1) / (2 b) of the full product. 2 is the fastest at K = 200 on the 2-core CPU
+#: here (0.79 of the full product's CPU time; 3 blocks 0.91, 4 blocks 0.94: thinner matmuls).
 _SYMMETRIC_ROW_BLOCKS = 2
 
 
