@@ -18,7 +18,8 @@ cheaper O(N·K²) form given at the end of spec §10:
 No N×N tensor is ever formed. Per (b, o) the work is two matmuls: ``C = Φᵀ [a∘f_1 ∘ Φ | …]``
 (K × F·K, accumulated over vertex chunks; only its upper triangle, C_f being symmetric)
 and, per chunk of n vertices, ``Y = Φ_chunk @ [diag(ĝ_t) C_f]_{t,f}`` (n × T·F·K); the
-per-vertex factor ρ/c_j is applied afterwards in float64. Cost O(B·O·N·K²·F·(T+1)), memory bounded by the chunk size.
+per-vertex factor ρ/c_j is applied afterwards in float64. Cost O(B·O·N·K²·F·(T+1)), memory
+bounded by the chunk size.
 
 Shapes (batched form; every function also accepts the unbatched form without the leading B):
 
