@@ -11,8 +11,10 @@ the isotropic operator, measured in the same run; medians of ``--repeats`` inter
 ``--against REV`` (default ``main``) also times the transform of revision REV
 (``torch_awft/nn/transform.py`` and ``_chunks.py`` taken with ``git show``) on the same inputs,
 alternating with the current one, and prints both with their ratio and the largest relative
-difference of the two descriptors; CPU seconds (user + system of this process) are printed
-next to the wall seconds, since on a loaded machine they move less.
+difference of the two descriptors. Every stage also gets its CPU seconds (user + system of
+this process and of its finished children, the eigen workers of ``--jobs``): on a machine
+shared with other jobs they move far less than the wall seconds. The loading stage of the
+previous reader (import trimesh + read) is timed once in a fresh process.
 
 Usage::
 
@@ -24,8 +26,10 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -64,14 +68,56 @@ def load_transform_of(rev: str, tmp: Path):
     return mods["transform"]
 
 
-def _timed(fn):
-    c, cpu = time.perf_counter(), time.process_time()
-    out = fn()
-    return out, time.perf_counter() - c, time.process_time() - cpu
+_TRIMESH_READ = """
+import sys, time, warnings
+import torch_awft.geometry.mesh, torch_awft.geometry.precompute  # numpy, scipy: needed anyway
+c = time.perf_counter()
+import trimesh
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    trimesh.load(sys.argv[1], process=False, force="mesh")
+print(time.perf_counter() - c)
+"""
+
+
+def trimesh_loading(path: Path) -> float | None:
+    """Seconds to import trimesh and read ``path`` with it, in a fresh process (after the
+    library's geometry modules, so numpy and scipy are already there):
+    the loading stage of a cold ``describe`` before the PLY files of the plain layout were
+    read with numpy; ``None`` without trimesh."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    res = subprocess.run([sys.executable, "-c", _TRIMESH_READ, str(path)], capture_output=True,
+                         text=True, env=env)
+    return float(res.stdout.split()[-1]) if res.returncode == 0 and res.stdout else None
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the eigen workers)."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+class _Clock:
+    """Wall and CPU seconds per stage: ``with clock("name"): ...``."""
+
+    def __init__(self) -> None:
+        self.wall: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        c, cpu = time.perf_counter(), _cpu()
+        yield
+        self.wall[name] = self.wall.get(name, 0.0) + time.perf_counter() - c
+        self.cpu[name] = self.cpu.get(name, 0.0) + _cpu() - cpu
 
 
 def one_run(path: Path, out: Path, jobs: int = 1, reference=None,
-            reference_first: bool = False) -> dict[str, float]:
+            reference_first: bool = False) -> tuple[dict[str, float], dict[str, float]]:
+    """``(wall, cpu)`` seconds per stage; with ``reference``, also the transform of REV
+    (``"transform (REV)"``) and ``"max rel diff vs REV"`` (in ``wall``)."""
     import numpy as np
     import torch
     from torch_awft.curvature import principal_curvature
@@ -80,38 +126,34 @@ def one_run(path: Path, out: Path, jobs: int = 1, reference=None,
     from torch_awft.laplacian import lumped_mass
     from torch_awft.precompute import assemble_bases, operator_configs, stiffness_matrices
 
+    import torch_awft.nn.layer as layer_module
     from torch_awft._atomic import atomic_write
     from torch_awft.geometry.mesh import load_mesh
     from torch_awft.geometry.mesh.readers import _read_trimesh_file
 
     p = PRESETS["paper-awft"]
     cfg = preset_config(p, "aligned")
-    t: dict[str, float] = {}
-    c = time.perf_counter()
-    v, f = _read_trimesh_file(path, str(path))
-    t["loading"] = time.perf_counter() - c
-    c = time.perf_counter()
-    mesh = load_mesh(v, f)
-    t["validation"] = time.perf_counter() - c
-    c = time.perf_counter()
-    principal_curvature(mesh.vertices, mesh.faces_oriented, smoothing=cfg.smoothing,
-                        mode="robust")
-    t["curvature"] = time.perf_counter() - c
+    clock = _Clock()
+    with clock("loading"):
+        v, f = _read_trimesh_file(path, str(path))
+    with clock("validation"):
+        mesh = load_mesh(v, f)
+    with clock("curvature"):
+        principal_curvature(mesh.vertices, mesh.faces_oriented, smoothing=cfg.smoothing,
+                            mode="robust")
     configs = operator_configs(cfg.alphas, cfg.thetas, cfg.include_isotropic)
-    c = time.perf_counter()
-    mass = lumped_mass(mesh.vertices, mesh.faces_oriented)
-    stiff = stiffness_matrices(mesh, configs, "aligned", cfg.smoothing)
-    t["operators"] = time.perf_counter() - c - t["curvature"]  # it recomputes the curvature
-    c = time.perf_counter()
-    pairs = eigenpairs_many(stiff, mass, cfg.k, method=cfg.eigen_method, sigma=cfg.sigma,
-                            jobs=jobs)
-    t["eigen-solves"] = time.perf_counter() - c
+    with clock("operators"):
+        mass = lumped_mass(mesh.vertices, mesh.faces_oriented)
+        stiff = stiffness_matrices(mesh, configs, "aligned", cfg.smoothing)
+    for times in (clock.wall, clock.cpu):  # stiffness_matrices recomputes the curvature
+        times["operators"] -= times["curvature"]
+    with clock("eigen-solves"):
+        pairs = eigenpairs_many(stiff, mass, cfg.k, method=cfg.eigen_method, sigma=cfg.sigma,
+                                jobs=jobs)
     bases = assemble_bases(mass, configs, pairs, None, "bench", {}, cfg.k, cfg.eigen_method,
                            0.0, 0.0)
-    c = time.perf_counter()
-    fn = preset_functions(p, mesh, bases, "aligned")
-    t["input functions"] = time.perf_counter() - c
-    import torch_awft.nn.layer as layer_module
+    with clock("input functions"):
+        fn = preset_functions(p, mesh, bases, "aligned")
 
     def transform():
         with torch.no_grad():
@@ -119,34 +161,36 @@ def one_run(path: Path, out: Path, jobs: int = 1, reference=None,
 
     here = layer_module.total_weighted_power
 
-    def transform_of_reference():
+    def transform_of_reference():  # the same layer calling REV's total_weighted_power
         layer_module.total_weighted_power = reference.total_weighted_power
         try:
-            return _timed(transform)
+            with clock("transform (REV)"):
+                return transform().numpy()
         finally:
             layer_module.total_weighted_power = here
 
-    extra = {}
     if reference is not None and reference_first:  # alternated: neither always runs first
-        ref, extra["transform (REV)"], extra["transform (REV) cpu"] = transform_of_reference()
-    desc, t["transform"], extra["transform cpu"] = _timed(transform)
-    desc = desc.numpy()
-    if reference is not None:  # the same layer calling REV's total_weighted_power
+        ref = transform_of_reference()
+    with clock("transform"):
+        desc = transform().numpy()
+    if reference is not None:
         if not reference_first:
-            ref, extra["transform (REV)"], extra["transform (REV) cpu"] = transform_of_reference()
-        ref = ref.numpy()
+            ref = transform_of_reference()
         scale = np.abs(ref).max(axis=0)
-        extra["max rel diff vs REV"] = float((np.abs(desc - ref).max(axis=0)
-                                              / np.where(scale > 0, scale, 1)).max())
-    c = time.perf_counter()
-    with atomic_write(out / "desc.npy") as fh:
-        np.save(fh, desc)
-    t["writing"] = time.perf_counter() - c
-    t["total"] = sum(t.values())
-    c = time.perf_counter()
-    eigenpairs(stiff[0], mass, cfg.k, method="eigsh", sigma=cfg.sigma)
-    t["one plain eigsh (iso)"] = time.perf_counter() - c
-    return {**t, **extra}
+        clock.wall["max rel diff vs REV"] = float((np.abs(desc - ref).max(axis=0)
+                                                   / np.where(scale > 0, scale, 1)).max())
+    with clock("writing"):
+        with atomic_write(out / "desc.npy") as fh:
+            np.save(fh, desc)
+    for times in (clock.wall, clock.cpu):
+        times["total"] = sum(v for k, v in times.items() if k in STAGES)
+    with clock("one plain eigsh (iso)"):
+        eigenpairs(stiff[0], mass, cfg.k, method="eigsh", sigma=cfg.sigma)
+    return clock.wall, clock.cpu
+
+
+STAGES = ("loading", "validation", "curvature", "operators", "eigen-solves", "input functions",
+          "transform", "writing")
 
 
 def main(argv=None) -> int:
@@ -171,28 +215,32 @@ def main(argv=None) -> int:
                 print(f"(no transform of {args.against!r} from git: comparison skipped)")
         for i in range(args.repeats):
             runs.append(one_run(Path(args.mesh), Path(tmp), args.jobs, reference, i % 2 == 1))
-    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-    unit = med["one plain eigsh (iso)"]
+        trimesh_s = trimesh_loading(Path(args.mesh))
+    wall = {k: statistics.median(r[0][k] for r in runs) for k in runs[0][0]}
+    cpu = {k: statistics.median(r[1][k] for r in runs) for k in runs[0][1]}
+    unit, unit_cpu = wall["one plain eigsh (iso)"], cpu["one plain eigsh (iso)"]
     print(f"{Path(args.mesh).name}, paper-awft, cold cache, {args.threads} thread(s), "
           f"{args.jobs} eigen worker(s), median of {args.repeats}, "
           f"load average {os.getloadavg()[0]:.1f}")
-    print(f"{'stage':<24}{'seconds':>9}{'x eigsh':>9}")
-    for k, v in med.items():
-        if k.startswith(("transform", "max rel")) and k != "transform":
-            continue
-        print(f"{k:<24}{v:9.3f}{v / unit:9.2f}")
-    print(f"transform: {med['transform']:.3f} s wall, {med['transform cpu']:.3f} s CPU")
+    print(f"{'stage':<24}{'wall s':>9}{'x eigsh':>9}{'CPU s':>9}{'x eigsh':>9}")
+    for k in (*STAGES, "total", "one plain eigsh (iso)"):
+        print(f"{k:<24}{wall[k]:9.3f}{wall[k] / unit:9.2f}{cpu[k]:9.3f}{cpu[k] / unit_cpu:9.2f}")
+    if trimesh_s is not None:
+        print(f"{'(loading via trimesh)':<24}{trimesh_s:9.3f}{trimesh_s / unit:9.2f}"
+              "   import + read in a fresh process, once (wall)")
     if reference is not None:
         rev = args.against
-        pairs = [(r["transform"] / r["transform (REV)"],
-                  r["transform cpu"] / r["transform (REV) cpu"]) for r in runs]
-        print(f"transform of {rev}: {med['transform (REV)']:.3f} s wall, "
-              f"{med['transform (REV) cpu']:.3f} s CPU; this / {rev} per run (wall, CPU): "
-              + ", ".join(f"{w:.2f} / {c:.2f}" for w, c in pairs)
-              + f"; median {statistics.median(w for w, _ in pairs):.2f} / "
-              f"{statistics.median(c for _, c in pairs):.2f}")
+        ratios = [(r[0]["transform"] / r[0]["transform (REV)"],
+                   r[1]["transform"] / r[1]["transform (REV)"]) for r in runs]
+        print(f"transform of {rev}: {wall['transform (REV)']:.3f} s wall "
+              f"({wall['transform (REV)'] / unit:.2f} x eigsh), {cpu['transform (REV)']:.3f} s "
+              f"CPU ({cpu['transform (REV)'] / unit_cpu:.2f} x eigsh)")
+        print(f"transform, this / {rev}, per run (wall, CPU): "
+              + ", ".join(f"{w:.2f} / {c:.2f}" for w, c in ratios)
+              + f"; median {statistics.median(w for w, _ in ratios):.2f} / "
+              f"{statistics.median(c for _, c in ratios):.2f}")
         print(f"descriptor: largest |this - {rev}| / max |{rev}| over channels: "
-              f"{max(r['max rel diff vs REV'] for r in runs):.2e}")
+              f"{max(r[0]['max rel diff vs REV'] for r in runs):.2e}")
     return 0
 
 
