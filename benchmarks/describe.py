@@ -12,9 +12,11 @@ the isotropic operator, measured in the same run; medians of ``--repeats`` inter
 (``torch_awft/nn/transform.py`` and ``_chunks.py`` taken with ``git show``) on the same inputs,
 alternating with the current one, and prints both with their ratio and the largest relative
 difference of the two descriptors. Every stage also gets its CPU seconds (user + system of
-this process and of its finished children, the eigen workers of ``--jobs``): on a machine
-shared with other jobs they move far less than the wall seconds. The loading stage of the
-previous reader (import trimesh + read) is timed once in a fresh process.
+this process and of its reaped children): on a machine shared with other jobs they move far
+less than the wall seconds. The eigen workers of ``--jobs`` > 1 are forkserver children, not
+this process's, so their CPU is not in the eigen-solves' CPU column (read its wall column).
+The loading stage of the previous reader (import trimesh + read) is timed once in a fresh
+process.
 
 Usage::
 
@@ -93,7 +95,7 @@ def trimesh_loading(path: Path) -> float | None:
 
 
 def _cpu() -> float:
-    """CPU seconds of this process and of its finished children (the eigen workers)."""
+    """CPU seconds of this process and of its reaped children (not forkserver workers)."""
     me = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
