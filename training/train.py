@@ -11,8 +11,8 @@ from pathlib import Path
 if __package__ in (None, ""):  # run as a script from a checkout: prefer the checkout's package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from torch_awft.training.triplet import *  # noqa: E402,F401,F403
 from torch_awft.cli.train_triplet import main  # noqa: E402
+from torch_awft.training.triplet import *  # noqa: E402,F401,F403
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -21,15 +21,15 @@ if str(ROOT) not in sys.path:
 
 from conftest import make_icosphere  # noqa: E402
 
-from torch_awft.nn.fmap_net import FmapNet, make_shape, shape_arrays  # noqa: E402
 from torch_awft.geometry.gradients import gradient_operator, tangent_frames  # noqa: E402
 from torch_awft.geometry.mesh import load_mesh  # noqa: E402
+from torch_awft.geometry.precompute import precompute  # noqa: E402
 from torch_awft.nn.diffusion_net import (  # noqa: E402
     DiffusionNet,
     DiffusionNetBlock,
     SurfaceOperators,
 )
-from torch_awft.geometry.precompute import precompute  # noqa: E402
+from torch_awft.nn.fmap_net import FmapNet, make_shape, shape_arrays  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -207,7 +207,6 @@ def test_features_are_equivariant_to_vertex_permutations():
     permuted = load_mesh(mesh.vertices[perm], inv[mesh.faces])
     bases = precompute(mesh, alphas=(), thetas=(), k=200)
     from torch_awft.geometry.bases import SpectralBases
-
     from torch_awft.geometry.cache import mesh_key
 
     pb = SpectralBases(bases.mass[perm], bases.area, bases.configs, bases.evals,

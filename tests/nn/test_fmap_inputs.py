@@ -15,10 +15,10 @@ if str(ROOT) not in sys.path:
 
 from conftest import make_icosphere  # noqa: E402
 
-from torch_awft.nn.descriptors import PRESETS, compute_descriptor, preset_layer  # noqa: E402
-from torch_awft.nn.fmap_net import INPUTS, input_precompute_config  # noqa: E402
 from torch_awft.geometry.mesh import load_mesh  # noqa: E402
 from torch_awft.geometry.precompute import precompute  # noqa: E402
+from torch_awft.nn.descriptors import PRESETS, compute_descriptor, preset_layer  # noqa: E402
+from torch_awft.nn.fmap_net import INPUTS, input_precompute_config  # noqa: E402
 from torch_awft.nn.transform import heat_window, total_weighted_power  # noqa: E402
 
 
