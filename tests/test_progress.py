@@ -139,3 +139,29 @@ def test_dask_info_lines_only_with_vv(monkeypatch, verbose, quiet):
         assert cluster._dask_log_level() == logging.ERROR
     else:
         assert cluster._dask_log_level() is False  # -vv: Dask's own lines are shown
+
+
+def test_a_large_mesh_announces_each_long_stage(monkeypatch, tmp_path, caplog):
+    """Issue #16 item 4: a 200k-vertex describe said nothing for minutes after the estimate;
+    each long stage (operators, eigen-solves, cache entry, functions, transform) is announced."""
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.nn.descriptors import DescriptorPreset, compute_descriptor
+
+    monkeypatch.setattr(P, "LARGE_MESH", 100)
+    caplog.set_level(logging.INFO, logger="torch_awft.progress")
+    preset = DescriptorPreset("tiny", slots=((0.0, 0.0), (100.0, 0.0)),
+                              functions=("Constant", "ShapeIndex"), taus=(0.01,), k=8)
+    mesh = load_mesh(*_sphere())
+    compute_descriptor(mesh, preset, cache=tmp_path)
+    phases = [r.getMessage().split(": ", 1)[1] for r in caplog.records
+              if not getattr(r, "step", False) and r.levelno == logging.INFO]
+    expected = ["curvature, frames and 2 stiffness matrices", "2 eigen-solves, K=8",
+                "writing the cache entry", "input functions (Constant, ShapeIndex)",
+                "tiny transform, 2 operators x 2 functions x 1 scales on N=162, K=8"]
+    assert [next((i for i, p in enumerate(phases) if p.startswith(e)), None)
+            for e in expected] == sorted(range(len(expected)))  # all there, in this order
+    assert len(_steps(caplog)) == 2  # and one line per eigen-solve
+    caplog.clear()
+    monkeypatch.setattr(P, "LARGE_MESH", 10_000)
+    compute_descriptor(load_mesh(*_sphere()), preset, cache=tmp_path / "small")
+    assert "eigen-solves, K=8" not in caplog.text and "transform" not in caplog.text

@@ -213,3 +213,34 @@ def test_cli_describe_writes_npy_and_json(tmp_path, capsys):
     meta = json.loads((out / "bumpy.json").read_text())
     assert desc.shape == (m.n_vertices, 400) and len(meta["channels"]) == 400
     assert np.isfinite(desc).all() and (desc >= 0).all()
+
+
+def test_stacking_the_pairs_frees_each_and_equals_np_stack():
+    """precompute stacks the eigen-solves into (O, N, K) while letting go of each (N, K)
+    pair once copied (peak one copy, not two; issue #16 item 4): same arrays as np.stack."""
+    import weakref
+
+    from torch_awft.geometry.precompute import _draining, _stack_pairs
+
+    class Vecs(np.ndarray):  # an ndarray that can be weakly referenced
+        pass
+
+    rng = np.random.default_rng(0)
+    pairs = [(rng.random(4), rng.random((6, 4)).view(Vecs)) for _ in range(4)]
+    want_vals, want_vecs = np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+    refs = [weakref.ref(p[1]) for p in pairs]
+    alive = []
+
+    def watched():  # counts the pairs alive each time the next one is asked for
+        for pair in _draining(pairs):
+            alive.append(sum(r() is not None for r in refs))
+            yield pair
+            del pair
+
+    evals, evecs = _stack_pairs(watched(), 4)
+    # asking for pair i: pairs i..3 (list, this generator) and pair i-1 (being copied) only
+    assert alive == [4, 4, 3, 2] and pairs == [] and all(r() is None for r in refs)
+    assert type(evecs) is np.ndarray and evals.dtype == evecs.dtype == np.float64
+    assert np.array_equal(evals, want_vals) and np.array_equal(evecs, want_vecs)
+    with pytest.raises(ValueError, match="2 eigen-solves for 3 operators"):
+        _stack_pairs(iter([(want_vals[0], want_vecs[0])] * 2), 3)

@@ -10,7 +10,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -80,6 +80,12 @@ def key_params(
 LARGE_MESH = 50_000
 
 
+def is_large(n_vertices: int) -> bool:
+    """Whether a mesh is large enough (:data:`LARGE_MESH`) for its long stages (curvature and
+    operators, eigen-solves, cache entry; input functions and transform) to be announced."""
+    return n_vertices >= LARGE_MESH
+
+
 def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k: int,
                         why: str) -> None:
     """Say that bases are being computed (``why``: "cache miss", "no cache") with a rough
@@ -88,7 +94,7 @@ def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k
     estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k))
     args = (source, why, n_operators, k, n_vertices, estimate)
     msg = "%s: %s: computing %d operators x K=%d (N=%d; %s)"
-    if n_vertices >= LARGE_MESH:
+    if is_large(n_vertices):
         log.warning(msg, *args)
     else:
         phase(msg, *args)
@@ -117,7 +123,7 @@ def stiffness_matrices(
 def assemble_bases(
     mass: np.ndarray,
     configs: Sequence[OperatorConfig],
-    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+    pairs: Iterable[tuple[np.ndarray, np.ndarray]],
     source: str | None,
     key: str,
     params: dict[str, Any],
@@ -142,9 +148,38 @@ def assemble_bases(
         "seconds_eigen": round(seconds_eigen, 4),
         **extra_meta,
     }
-    evals = np.stack([p[0] for p in pairs])
-    evecs = np.stack([p[1] for p in pairs])
+    evals, evecs = _stack_pairs(pairs, len(configs))
     return SpectralBases(mass, float(mass.sum()), list(configs), evals, evecs, meta)
+
+
+def _stack_pairs(pairs: Iterable[tuple[np.ndarray, np.ndarray]], n_operators: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """``evals (O, K)`` and ``evecs (O, N, K)`` from ``O`` pairs, filled pair by pair.
+
+    The same arrays as ``np.stack``; given an iterator that lets go of each pair once it is
+    read (:func:`precompute`'s), a pair's ``(N, K)`` eigenvectors are freed as soon as they are
+    copied, so the peak is one (O, N, K) array plus one pair instead of two (O, N, K) arrays
+    (2.9 GB less at N = 200k, K = 200, O = 9).
+    """
+    evals = evecs = None
+    count = 0
+    for i, (lam, phi) in enumerate(pairs):
+        if evecs is None:
+            evals = np.empty((n_operators, *np.shape(lam)), np.result_type(lam))
+            evecs = np.empty((n_operators, *np.shape(phi)), np.result_type(phi))
+        evals[i], evecs[i] = lam, phi
+        count = i + 1
+    if count != n_operators:
+        raise ValueError(f"{count} eigen-solves for {n_operators} operators")
+    return evals, evecs
+
+
+def _draining(items: list) -> Iterator:
+    """Yield the items of ``items`` while removing them from the list (so that each can be
+    freed once the consumer is done with it)."""
+    items.reverse()
+    while items:
+        yield items.pop()
 
 
 def precompute(
@@ -212,19 +247,28 @@ def precompute(
     announce_precompute(m.source, m.n_vertices, len(configs), k,
                         "cache miss" if cache is not None else "no cache")
 
+    large = is_large(m.n_vertices)  # stages of minutes: say when each starts
     t0 = time.perf_counter()
+    if large:
+        phase("%s: curvature, frames and %d stiffness matrices", m.source, len(configs))
     mass = lumped_mass(m.vertices, m.faces_oriented)
     stiffness = stiffness_matrices(m, configs, frames, smoothing)
     t1 = time.perf_counter()
+    if large:
+        phase("%s: %d eigen-solves, K=%d (%.0f s so far)", m.source, len(configs), k, t1 - t0)
     pairs = eigenpairs_many(
         stiffness, mass, k, method=eigen_method, jobs=jobs, sigma=sigma,
         sources=[f"{m.source} [{c.label}]" for c in configs],
     )
+    del stiffness
     t2 = time.perf_counter()
-    bases = assemble_bases(mass, configs, pairs, m.source, key, params, k, eigen_method,
-                           t1 - t0, t2 - t1, mesh_key=identity)
+    bases = assemble_bases(mass, configs, _draining(pairs), m.source, key, params, k,
+                           eigen_method, t1 - t0, t2 - t1, mesh_key=identity)
     log.info("%s: %d operators, K=%d in %.2f s", m.source, len(configs), k, t2 - t0)
     if cache is not None:
+        if large:
+            phase("%s: writing the cache entry (%.1f GB)", m.source,
+                  bases.evecs.size * np.dtype(cache.dtype).itemsize / 1e9)
         cache.save(key, bases, bases.meta)
         bases = SpectralBases(mass, bases.area, bases.configs, bases.evals,
                               bases.evecs.astype(cache.dtype, copy=False), bases.meta)

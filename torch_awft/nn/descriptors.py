@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torch_awft._progress import phase
 from torch_awft.errors import ConfigError
 from torch_awft.geometry import functions as fn
 from torch_awft.geometry.bases import SpectralBases, canonical_config, operator_label
@@ -57,7 +58,7 @@ from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.laplacian import lumped_mass
 from torch_awft.geometry.mesh import Mesh
-from torch_awft.geometry.precompute import precompute
+from torch_awft.geometry.precompute import is_large, precompute
 from torch_awft.nn.layer import AWFTLayer
 from torch_awft.nn.transform import channel_labels, normalize_channels
 
@@ -255,8 +256,15 @@ def compute_descriptor(
     if p.kind != "transform":
         return _spectral_signature(p, bases)
 
+    large = is_large(mesh.n_vertices)
+    if large:
+        phase("%s: input functions (%s)", mesh.source, ", ".join(p.functions))
     f = preset_functions(p, mesh, bases, frames)
     layer = preset_layer(p).to(device=device, dtype=dtype)
+    if large:
+        phase("%s: %s transform, %d operators x %d functions x %d scales on N=%d, K=%d",
+              mesh.source, p.name, len(p.operators), len(p.functions), len(p.taus),
+              mesh.n_vertices, p.k)
     with torch.no_grad():
         out = layer(torch.as_tensor(f, dtype=dtype, device=device), bases)
     n_freq = 1
