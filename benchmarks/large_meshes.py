@@ -97,26 +97,34 @@ def rss_bytes() -> int:
 
 
 class Meter:
-    """Wall time and peak RSS of named sub-stages (RSS sampled every 20 ms by a thread)."""
+    """Wall time, CPU time and peak RSS of named (possibly nested) sub-stages; the RSS is
+    sampled every 20 ms by a thread."""
 
     def __init__(self) -> None:
         self.parts: dict[str, dict[str, float]] = {}
-        self._peak = rss_bytes()
+        self._open: list[list[int]] = []  # the running peak of each open part
         self._stop = threading.Event()
         threading.Thread(target=self._sample, daemon=True).start()
 
     def _sample(self) -> None:
         while not self._stop.wait(0.02):
-            self._peak = max(self._peak, rss_bytes())
+            now = rss_bytes()
+            for peak in list(self._open):
+                peak[0] = max(peak[0], now)
 
     @contextmanager
     def part(self, name: str):
-        self._peak = before = rss_bytes()
-        t = time.perf_counter()
-        yield
-        wall = time.perf_counter() - t
-        self._peak = max(self._peak, rss_bytes())
-        self.parts[name] = {"s": round(wall, 2), "peak_gb": round(self._peak / 1e9, 3),
+        before = rss_bytes()
+        peak = [before]
+        self._open.append(peak)
+        t, cpu = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+            self._open.remove(peak)
+        self.parts[name] = {"s": round(wall, 2), "cpu_s": round(cpu, 2),
+                            "peak_gb": round(max(peak[0], rss_bytes()) / 1e9, 3),
                             "start_gb": round(before / 1e9, 3)}
 
     def close(self) -> dict:
@@ -232,9 +240,11 @@ def stage_match(meter: Meter, path: Path, k: int, work: Path) -> dict:
     target = path.with_name(path.name.replace("_090", "_091"))
     matcher = Matcher("awft", "fmap+zoomout", cache=cache_for(work, k))
     with meter.part("total"):
-        c = matcher(str(path), str(target))
-    for name in ("describe", "map"):  # the matcher's own clock (two shapes described)
-        meter.parts[name] = {"s": round(c.timings[name], 2)}
+        with meter.part("describe two"):  # load, bases from the cache, descriptors
+            for shape in (path, target):
+                matcher.mesh(str(shape))
+        with meter.part("fmap+zoomout"):  # the map of the pair (shapes served from memory)
+            c = matcher(str(path), str(target))
     return {"n_vertices": c.n_source}
 
 
@@ -246,13 +256,15 @@ def child(stage: str, mesh: str, k: int, work: Path) -> None:
     import torch
 
     torch.set_num_threads(1)
-    logging.basicConfig(level=logging.WARNING, format="    %(message)s", stream=sys.stderr)
+    logging.basicConfig(level=logging.WARNING, format="    %(asctime)s %(message)s",
+                        datefmt="%H:%M:%S", stream=sys.stderr)
     logging.getLogger("torch_awft.progress").setLevel(logging.INFO)
     meter = Meter()
     t = time.perf_counter()
     info = STAGES[stage](meter, mesh_path(work, mesh), k, work)
     wall = time.perf_counter() - t
     rec = {"stage": stage, "mesh": mesh, "k": k, **info, "wall_s": round(wall, 2),
+           "cpu_s": round(time.process_time(), 2),
            **meter.close(), "load1": round(os.getloadavg()[0], 2)}
     print("RESULT " + json.dumps(rec), flush=True)
 
@@ -320,30 +332,42 @@ def _fmt(x: float | None) -> str:
     return "–" if x is None else f"{x:.2f}"
 
 
+def _cpu(r: dict, part: str | None = None) -> float:
+    """CPU seconds of one sub-stage, or of the stage's work (its sub-stages, without the
+    process's start: imports); wall seconds where CPU was not recorded."""
+    if part is None:
+        parts = r["parts"]
+        return (_cpu(r, "total") if "total" in parts
+                else sum(_cpu(r, name) for name in parts))
+    d = r["parts"][part]
+    return max(d.get("cpu_s", d["s"]), 1e-2)
+
+
 def report(work: Path) -> None:
     recs = sorted(load_results(work), key=lambda r: (r["stage"], r["k"], r["n_vertices"]))
-    print("| stage | K | N | wall s | sub-stages: s (peak RSS GB) | peak RSS GB | above start GB"
-          " | load |")
-    print("|---|---:|---:|---:|---|---:|---:|---:|")
+    print("| stage | K | N | wall s | work CPU s | sub-stages: CPU s (peak RSS GB) | peak RSS GB "
+          "| above start GB | load |")
+    print("|---|---:|---:|---:|---:|---|---:|---:|---:|")
     for r in recs:
-        parts = ", ".join(f"{n} {p['s']:g}" + (f" ({p['peak_gb']:.2f})" if "peak_gb" in p
-                                               else "")
+        parts = ", ".join(f"{n} {_cpu(r, n):.1f}" + (f" ({p['peak_gb']:.2f})" if "peak_gb" in p
+                                                    else "")
                           for n, p in r["parts"].items())
-        print(f"| {r['stage']} | {r['k']} | {r['n_vertices']} | {r['wall_s']:.1f} | {parts} "
-              f"| {_peak(r):.2f} | {_work(r):.2f} | {r['load1']:.1f} |")
+        print(f"| {r['stage']} | {r['k']} | {r['n_vertices']} | {r['wall_s']:.1f} "
+              f"| {_cpu(r):.1f} | {parts} | {_peak(r):.2f} | {_work(r):.2f} | {r['load1']:.1f} |")
     print()
-    print("| stage | K | sizes N | time exponent (sub-stages) | memory exponent (above start) |")
+    print("| stage | K | sizes N | CPU-time exponent (sub-stages) | memory exponent "
+          "(above start) |")
     print("|---|---:|---|---|---:|")
     series: dict[tuple, list[dict]] = {}
     for r in recs:
         series.setdefault((r["stage"], r["k"]), []).append(r)
     for (stage, k), rs in sorted(series.items()):
         ns = [r["n_vertices"] for r in rs]
-        sub = {name: fit(ns, [max(r["parts"][name]["s"], 1e-2) for r in rs])
+        sub = {name: fit(ns, [_cpu(r, name) for r in rs])
                for name in rs[0]["parts"] if all(name in r["parts"] for r in rs)}
         subs = ", ".join(f"{n} {_fmt(x)}" for n, x in sub.items())
         print(f"| {stage} | {k} | {', '.join(map(str, ns))} | "
-              f"{_fmt(fit(ns, [r['wall_s'] for r in rs]))} ({subs}) | "
+              f"{_fmt(fit(ns, [_cpu(r) for r in rs]))} ({subs}) | "
               f"{_fmt(fit(ns, [_work(r) for r in rs]))} |")
     plot(series)
 
@@ -362,10 +386,10 @@ def plot(series: dict[tuple, list[dict]]) -> None:
         ns = np.array([r["n_vertices"] for r in rs])
         style = dict(color=colours.get(stage, "k"), marker="o", ms=4,
                      ls="-" if k == 200 else "--", label=f"{stage} K={k}")
-        ax_t.plot(ns, [r["wall_s"] for r in rs], **style)
+        ax_t.plot(ns, [_cpu(r) for r in rs], **style)
         ax_m.plot(ns, [_work(r) for r in rs], **style)
     pre = series.get(("precompute", 100)) or next(iter(series.values()))
-    n0, t0, m0 = pre[0]["n_vertices"], pre[0]["wall_s"], _work(pre[0])
+    n0, t0, m0 = pre[0]["n_vertices"], _cpu(pre[0]), _work(pre[0])
     k0 = pre[0]["k"]
     grid = np.geomspace(n0, max(r["n_vertices"] for rs in series.values() for r in rs), 20)
     for k, ls in ((100, ":"), (200, (0, (1, 4)))):
@@ -374,8 +398,8 @@ def plot(series: dict[tuple, list[dict]]) -> None:
         ax_m.plot(grid, m0 * grid / n0 * (k / k0), color="grey", ls=ls, lw=1,
                   label=f"∝ N·K, K={k}")
     ax_t.plot(grid, t0 * (grid / n0) ** 1.5, "k-.", lw=0.8, label="∝ N^1.5")
-    ax_t.set(xscale="log", yscale="log", xlabel="vertices N", ylabel="wall time (s)",
-             title="time per stage (loaded 2-core machine)")
+    ax_t.set(xscale="log", yscale="log", xlabel="vertices N", ylabel="CPU time (s, 1 thread)",
+             title="time per stage")
     ax_m.set(xscale="log", yscale="log", xlabel="vertices N", ylabel="peak RSS above start (GB)",
              title="memory per stage")
     ax_t.legend(fontsize=6, ncol=2)
