@@ -18,8 +18,13 @@ resident set size every 20 ms and records its peak within each sub-stage:
 ``describe``    ``paper-awft`` (K = 200; a K = 100 copy of the preset for K = 100) from the
                 cache: load (cache entry), functions (input functions), transform (AWFT layer).
 ``cold``        the same descriptor without a cache (precompute + describe in one call).
-``match``       :func:`torch_awft.match` ``awft`` + ``fmap+zoomout`` (k 30 → 100) of ``_090`` to
-                ``_091`` from the cache (paper-awft, K = 200): describe both, then the map.
+``match``       :class:`torch_awft.apps.match.Matcher` ``awft`` + ``fmap+zoomout`` (k 30 → 100)
+                of ``_090`` to ``_091`` from the cache (paper-awft, K = 200): describe two
+                (both shapes), fmap+zoomout (the map).
+
+Each sub-stage records wall seconds, CPU seconds (``time.process_time``: one thread, so about
+the wall time on an idle core — on a loaded machine the only meaningful time) and peak RSS;
+the fits and the figure use the CPU seconds and the peak RSS above the process's start.
 
 Prints one JSON line per stage run (also appended to ``WORK/results.jsonl``); ``report`` prints
 the Markdown table, the fitted exponents of time and memory in N per stage, and writes the
