@@ -199,6 +199,18 @@ def check_args(args: argparse.Namespace) -> None:
     validate(given, cli_constraints(), f"torch-awft {args.command}")
 
 
+def _add_trainer_args(p: argparse.ArgumentParser) -> None:
+    """The options both ``train`` commands read the same way (epochs, seed, threads, stop,
+    progress, quiet); each command adds its own config, data and model options."""
+    p.add_argument("--epochs", type=int, help="total epochs (overrides train.epochs)")
+    p.add_argument("--seed", type=int, help="training seed (overrides 'seed')")
+    p.add_argument("--threads", type=int, help="torch threads (overrides 'threads')")
+    p.add_argument("--stop-after", type=int, metavar="N",
+                   help="stop after epoch N (as if interrupted; continue with --resume)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+
+
 def _run_trainer(args: argparse.Namespace, train, **kwargs):
     """The shared shell of the two ``train`` commands: check ``--config`` / ``--resume`` /
     ``--out``, call ``train(args.config, out=args.out, resume=args.resume, **kwargs)`` and turn

@@ -8,7 +8,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from torch_awft.cli._common import _one_line_errors, _run_trainer
+from torch_awft.cli._common import _add_trainer_args, _one_line_errors, _run_trainer
 from torch_awft.training.common import console_logging
 from torch_awft.training.fmap import export_model, log, train
 from torch_awft.training.fmap_config import _LOSSES
@@ -26,20 +26,15 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder")
     p.add_argument("--cache", help="bases cache folder (overrides 'cache')")
     p.add_argument("--input", choices=sorted(INPUTS), help="overrides 'input'")
-    p.add_argument("--epochs", type=int, help="total epochs (overrides train.epochs)")
     p.add_argument("--max-minutes", type=float, help="overrides train.max_minutes")
-    p.add_argument("--seed", type=int, help="overrides 'seed'")
     p.add_argument("--loss", choices=_LOSSES, help="overrides train.loss")
-    p.add_argument("--threads", type=int, help="torch threads (overrides 'threads')")
     p.add_argument("--device", help="torch device (overrides 'device')")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
-    p.add_argument("--stop-after", type=int, metavar="N", help="stop after epoch N")
     p.add_argument("--export", metavar="CKPT", help="write the shipped form of CKPT to --to")
     p.add_argument("--to", metavar="PATH", help="destination of --export")
     p.add_argument("--command", action="append", metavar="CMD",
                    help="--export: a command that produced the checkpoint (repeatable)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+    _add_trainer_args(p)
     return p
 
 

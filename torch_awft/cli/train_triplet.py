@@ -7,7 +7,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from torch_awft.cli._common import _run_trainer
+from torch_awft.cli._common import _add_trainer_args, _run_trainer
 from torch_awft.training.common import console_logging
 from torch_awft.training.triplet import dist_from_env, log, train
 from torch_awft.training.triplet_config import _MODELS
@@ -26,17 +26,11 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
                                        "(default $AWFT_DATA_ROOT)")
     p.add_argument("--out", help="output folder (default: the config's 'out', else "
                                  "out/train/<config name>)")
-    p.add_argument("--epochs", type=int, help="total epochs (overrides train.epochs)")
-    p.add_argument("--seed", type=int, help="training seed (overrides 'seed')")
     p.add_argument("--resume", action="store_true",
                    help="continue from OUT/checkpoint.pt (starts afresh if there is none)")
     p.add_argument("--cache", help="bases cache folder (overrides 'cache'; 'none' disables)")
     p.add_argument("--model", choices=_MODELS, help="overrides 'model'")
-    p.add_argument("--threads", type=int, help="torch threads (overrides 'threads')")
-    p.add_argument("--stop-after", type=int, metavar="N",
-                   help="stop after epoch N (as if interrupted; continue with --resume)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("-q", "--quiet", action="store_true", help="only warnings")
+    _add_trainer_args(p)
     return p
 
 
