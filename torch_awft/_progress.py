@@ -61,14 +61,17 @@ def estimate_precompute(n_vertices: int, n_operators: int, k: int) -> tuple[floa
     """Rough ``(seconds, bytes)`` of a precompute on one core, for the warning before a large
     mesh starts.
 
-    Memory: per operator the sparse W and its factorisation (~ 60 nonzeros per vertex for the
-    ILU/LU fill of a cotangent Laplacian, 12 bytes each) and the float64 eigenvectors (N × 3K
-    work space of the block solver), all operators' eigenvectors kept (N × K × O × 8 bytes).
+    Memory: the solver's working set for one operator, i.e. the LU factors of its
+    shift-invert (~130 nonzeros of L + U per vertex at 200k vertices, 81 at 110k, 12 bytes
+    each) and the Krylov block (N × (4K + 136) float64), plus all operators' eigenvectors
+    (N × K × O × 8 bytes): 4.7 GB for N = 199,970, K = 200, 9 operators, where the process
+    peaked at 5.0 GB (benchmarks/RESULTS.md, #16 item 4).
     Time: ~2e-6 s per vertex, eigenpair and operator for the default solver on one core of
     this project's machine (FAUST, N = 6890, K = 200, 9 operators: 15.8 s of eigen-solves,
-    i.e. 1.3e-6, with a margin for the super-linear growth on large meshes).
+    i.e. 1.3e-6, with a margin for the super-linear growth on large meshes; the whole 200k
+    describe, 468 CPU-s, is 1.3e-6).
     """
-    per_op = n_vertices * (60 * 12 + 3 * k * 8)
+    per_op = n_vertices * (130 * 12 + (4 * k + 136) * 8)
     total = per_op + n_vertices * k * n_operators * 8
     seconds = 2e-6 * n_vertices * k * n_operators
     return seconds, float(total)

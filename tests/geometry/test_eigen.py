@@ -130,13 +130,29 @@ def test_sturm_count_catches_a_planted_miss(sphere, monkeypatch, method, planted
     W, mass = sphere[0]
     k, real = 40, eigen._factor
 
-    def planted_factor(K, a, x):
-        lu, count = real(K, a, x)
+    def planted_factor(K, a, x, perm=None):
+        lu, count = real(K, a, x, perm)
         return lu, count + planted if count is not None and count >= k else count
 
     monkeypatch.setattr(eigen, "_factor", planted_factor)
     with pytest.raises(SolverError, match=match):
         eigenpairs(W, mass, k, method=method)
+
+
+def test_preordered_factor_solves_and_counts_as_the_plain_one(sphere):
+    # the RCM renumbering is undone by the solve: same solution, same inertia
+    W, mass = sphere[0]
+    K = (-W).tocsr()
+    x = 0.5 * (eigenpairs(W, mass, 40, method="dense")[0][[29, 30]]).sum()
+    plain, count = eigen._factor(K, mass, x)
+    perm = eigen._preorder(K)
+    assert not np.array_equal(perm, np.arange(len(mass)))  # a real renumbering
+    pre, count_pre = eigen._factor(K, mass, x, perm)
+    assert count == count_pre == 30
+    rhs = np.random.default_rng(0).standard_normal((len(mass), 3))
+    M = K - x * sp.diags(mass)
+    np.testing.assert_allclose(M @ pre.solve(rhs), rhs, atol=1e-9)
+    np.testing.assert_allclose(pre.solve(rhs), plain.solve(rhs), rtol=1e-6)
 
 
 def test_auto_picks_dense_or_fast(sphere, monkeypatch):

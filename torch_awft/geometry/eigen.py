@@ -20,11 +20,12 @@ eigenvectors (``Φᵀ A Φ = I``).  These methods give the same pairs (to solver
     ``−W − xA`` equals the number of eigenvalues below ``x``.  The shift has 0.6k ± 0.03k
     eigenvalues below it (a power-law model of the count locates it), the guard pairs above ``λ_k``
     that only place the Sturm cut need a residual of 1e-6, new blocks are orthonormalised by
-    CholQR2.
+    CholQR2, and the vertices are renumbered by reverse Cuthill–McKee before SuperLU orders
+    them (SuperLU's minimum-degree ordering is slow on some vertex orders: see :func:`_factor`).
 ``"fast-v1"``
     The same Krylov method as it was before (session 5: 0.6k ± 0.1k eigenvalues below the
-    shift, guard pairs at the full tolerance, Householder QR): kept selectable, bit-identical
-    to its earlier results.
+    shift, guard pairs at the full tolerance, Householder QR, no renumbering): kept
+    selectable, bit-identical to its earlier results.
     On FAUST (9 operators, K = 200) it needs 416–440 columns, 1–2 Rayleigh–Ritz checks and
     2–4 factorisations per operator where ``"fast"`` needs 416–424, 1 and 3–4: 3–20 % more
     time (``benchmarks/precompute_eigen.py``, benchmarks/RESULTS.md).
@@ -44,6 +45,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.sparse.linalg import ArpackError, ArpackNoConvergence, eigsh, splu
 
 from torch_awft._pool import process_pool
@@ -77,6 +79,8 @@ class _Krylov:
     power_law : locate the shift with a power-law model of the Sturm count (else linear)
     guard_tol : residual required of the guard pairs above the Sturm cut (they only locate
         the cut: the count there is exact); None: the solver's tol, like the returned pairs
+    preorder : renumber the vertices by reverse Cuthill–McKee before SuperLU orders them
+        (see :func:`_factor`)
     """
 
     block: int
@@ -86,6 +90,7 @@ class _Krylov:
     cholqr: bool
     power_law: bool
     guard_tol: float | None
+    preorder: bool = False
 
 
 # The solver of session 5 ("fast" until then), kept selectable and bit-identical.
@@ -94,8 +99,10 @@ _FAST_V1 = _Krylov(block=8, shift_tol=0.1, check_at=2.0, step_at=0.06, cholqr=Fa
 # The default: 0.6k ± 0.03k eigenvalues below the shift (± 0.1k costs up to 30 more columns,
 # more than one more factorisation), found by a power-law count model; guard pairs at 1e-6 (8–16
 # fewer columns); CholQR2 blocks; first check at the column count that usually suffices.
+# The RCM preorder: SuperLU took 480 CPU-s to factor a 200k-vertex Loop-subdivided mesh in its
+# file's vertex order and 2.7 s after RCM, for the same fill (benchmarks/RESULTS.md, #16 item 4).
 _FAST = _Krylov(block=8, shift_tol=0.03, check_at=2.0, step_at=0.0, cholqr=True,
-                power_law=True, guard_tol=1e-6)
+                power_law=True, guard_tol=1e-6, preorder=True)
 
 
 @dataclass
@@ -157,23 +164,45 @@ def _solve_dense(W, a, k):
     return _sorted_pairs(lam, Y * d[:, None])
 
 
-def _factor(K: sp.csr_matrix, a: NDArray, x: float):
+class _PermutedLU:
+    """``splu`` of ``P M Pᵀ`` that solves with ``M`` (``perm``: the new order of the rows)."""
+
+    def __init__(self, lu, perm: NDArray) -> None:
+        self.lu, self.perm = lu, perm
+
+    def solve(self, rhs: NDArray) -> NDArray:
+        out = np.empty_like(rhs)
+        out[self.perm] = self.lu.solve(np.asfortranarray(rhs[self.perm]))
+        return out
+
+
+def _preorder(K: sp.csr_matrix) -> NDArray:
+    """Reverse Cuthill–McKee order of the pattern of ``K`` (that of every ``K − xA``)."""
+    return reverse_cuthill_mckee(K, symmetric_mode=True)
+
+
+def _factor(K: sp.csr_matrix, a: NDArray, x: float, perm: NDArray | None = None):
     """Symmetric-mode SuperLU of ``K − x·A`` and its inertia (eigenvalues of (K, A) below x).
 
     With diagonal pivoting and one symmetric ordering, ``P(K − xA)Pᵀ = L U`` with ``U = D Lᵀ``,
     so the signs of ``diag(U)`` give the inertia (Sylvester).  The count is None if SuperLU had
-    to pivot off the diagonal.
+    to pivot off the diagonal.  With ``perm`` the matrix is first renumbered by it: SuperLU's
+    minimum-degree ordering depends on the order it is given (ties are broken by index), and
+    for some vertex orders (a Loop-subdivided mesh's, which appends the edge points) it makes
+    a factorisation of the same fill 100× slower; the result is solved in the original order.
     """
-    M = (K - x * sp.diags(a)).tocsc()
-    lu = splu(M, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    M = K - x * sp.diags(a)
+    if perm is not None:
+        M = M[perm][:, perm]
+    lu = splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
               options={"SymmetricMode": True})
     count = None
     if np.array_equal(lu.perm_r, lu.perm_c):
         count = int(np.count_nonzero(lu.U.diagonal() < 0))
-    return lu, count
+    return (lu if perm is None else _PermutedLU(lu, perm)), count
 
 
-def _choose_shift(K, a, k, hint, stats, variant):
+def _choose_shift(K, a, k, hint, stats, variant, perm=None):
     """Factor ``K − τA`` with τ ≈ λ_{0.6k} located by Sturm counts, from a Weyl-law start.
 
     ``variant.power_law``: model the count as ``N(τ) ∝ τ^p`` (p = 0.9 until two counts give
@@ -184,7 +213,7 @@ def _choose_shift(K, a, k, hint, stats, variant):
     tau = hint if hint is not None and hint > 0 else 4.0 * math.pi * target / a.sum()
     seen = []  # (τ, count) with count > 0
     for attempt in range(8):
-        lu, count = _factor(K, a, tau)
+        lu, count = _factor(K, a, tau, perm)
         stats.factorisations += 1
         if count is None or abs(count - target) <= max(variant.shift_tol * k, 3) or attempt == 7:
             break
@@ -256,7 +285,8 @@ def _solve_fast(W, a, k, tol, seed, hint=None, variant: _Krylov = _FAST_V1):
     K = (-W).tocsr()
     sq = np.sqrt(a)[:, None]
     stats = _Stats()
-    tau, lu = _choose_shift(K, a, k, hint, stats, variant)
+    perm = _preorder(K) if variant.preorder else None
+    tau, lu = _choose_shift(K, a, k, hint, stats, variant, perm)
     stats.shift = tau
 
     want = min(k + _GUARD, n)
@@ -305,7 +335,7 @@ def _solve_fast(W, a, k, tol, seed, hint=None, variant: _Krylov = _FAST_V1):
             if done and cut > k and np.any(resid[order[k:cut]] > tol):
                 done = False  # a cluster straddles λ_k: all pairs below the cut need tol
             elif done:
-                count = _factor(K, a, x)[1]
+                count = _factor(K, a, x, perm)[1]
                 stats.factorisations += 1
                 if count is None:
                     log.warning("Sturm count unavailable (off-diagonal pivot); completeness of "
