@@ -171,6 +171,41 @@ def test_zoomout_refines_a_near_isometric_pair():
     assert err1 < 0.5 * err0
 
 
+def test_sampled_zoomout_matches_the_full_one():
+    from torch_awft.data.synthetic import SyntheticHumans
+
+    ds = SyntheticHumans(n_subjects=1, n_poses=2, resolution=1, seed=0)
+    x, y = ds[0], ds[1]
+    bx, by = _iso(x.mesh, 60), _iso(y.mesh, 60)
+    sx, sy = _shape(_hks(bx[1], bx[0]), bx, k=10), _shape(_hks(by[1], by[0]), by, k=10)
+    c = fmaps.fmap_problem(sy, sx).solve()
+    full = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2)
+    # every vertex as a sample: the weighted least squares is the usual projection
+    every = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2,
+                          samples=np.arange(len(sx.mass)))
+    np.testing.assert_allclose(every[0], full[0], atol=1e-8)
+    np.testing.assert_array_equal(every[1], full[1])
+    # a quarter of the vertices: a map as good as the full one (identity is the truth)
+    n = len(sx.mass)
+    idx = fmaps.sample_vertices(n, n // 4)
+    assert idx.size == n // 4 and np.all(np.diff(idx) > 0)
+    cs, ps = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2, samples=idx)
+    assert cs.shape == (50, 50) and ps.shape == (n,)
+    vy = y.mesh.vertices
+    err_full = np.linalg.norm(vy[full[1]] - vy, axis=1).mean()
+    err_sampled = np.linalg.norm(vy[ps] - vy, axis=1).mean()
+    err_start = np.linalg.norm(vy[fmaps.point_map(c, sy.evecs, sx.evecs)] - vy, axis=1).mean()
+    assert err_sampled < 0.5 * err_start and err_sampled < 1.5 * err_full
+    # the settings carry it to match_shapes; too few samples for k_final is refused
+    p = fmaps.match_shapes(sx, sy, zoomout_to=50, zoomout_step=2, zoomout_samples=n // 4)
+    assert p.shape == (n,)
+    assert fmaps.sample_vertices(n, None) is None and fmaps.sample_vertices(n, n) is None
+    with pytest.raises(ValueError, match="at least k_final"):
+        fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2, samples=idx[:40])
+    with pytest.raises(Exception, match="zoomout_samples"):
+        fmaps.FmapSettings(zoomout_samples=0)
+
+
 def test_mirror_image_awft_orients_where_hks_wks_cannot(mirrored_human):
     from torch_awft.eval.geodesics import GeodesicSolver
 

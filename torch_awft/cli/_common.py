@@ -182,7 +182,8 @@ def cli_constraints() -> dict[str, list]:
     return {
         "--jobs": PRECOMPUTE["jobs"], "--k": [*PRECOMPUTE["k"], None], "--workers": positive,
         "--limit-pairs": positive, "--fmap-k": FMAP["k"], "--zoomout-to": FMAP["zoomout_to"],
-        "--zoomout-step": FMAP["zoomout_step"], "--segments": positive,
+        "--zoomout-step": FMAP["zoomout_step"], "--zoomout-samples": FMAP["zoomout_samples"],
+        "--segments": positive,
         "--max-columns": FEATURE_CONSTRAINTS["max_columns"],
         "--runs": ENSEMBLE_CONSTRAINTS["n_runs"], "--max-iter": SEGMENT_CONSTRAINTS["max_iter"],
         "--seed": [Interval(int, 0, None)], "--nms-radius": DETECT_CONSTRAINTS["nms_radius"],

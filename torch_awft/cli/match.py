@@ -46,6 +46,10 @@ def add_match_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
     p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
     p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
+    p.add_argument("--zoomout-samples", type=int, default=None, metavar="S",
+                   help="ZoomOut iterates on S random vertices of each source mesh that has "
+                        "more, the final map covers all (default: every vertex; for meshes of "
+                        "1e5 vertices, e.g. 10000)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--one-based", action="store_true",
                    help="write 1-based vertex ids in .map.txt (the .npy stays 0-based)")
@@ -139,7 +143,7 @@ def cmd_match(args: argparse.Namespace) -> int:
     else:
         raise ConfigError("give SOURCE TARGET or --pairs FILE")
     settings = FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
-                            zoomout_step=args.zoomout_step)
+                            zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples)
     matcher = Matcher(args.method, args.pipeline, checkpoint=args.checkpoint, cache=args.cache,
                       frames=args.frames, fmap_settings=settings, repair=args.repair)
     out = Path(args.out)

@@ -67,7 +67,7 @@ from torch_awft.spectral.operators import (
     spectral_shape,
 )
 from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
-from torch_awft.spectral.zoomout import zoomout, zoomout_energy
+from torch_awft.spectral.zoomout import sample_vertices, zoomout, zoomout_energy
 
 __all__ = [
     "FmapProblem",
@@ -84,6 +84,7 @@ __all__ = [
     "orientation_operators",
     "point_map",
     "project",
+    "sample_vertices",
     "spectral_shape",
     "zoomout",
     "zoomout_energy",
@@ -110,6 +111,7 @@ SETTINGS_CONSTRAINTS = {
     "k": [Interval(int, 1, None)],
     "zoomout_to": [Interval(int, 1, None)],
     "zoomout_step": [Interval(int, 1, None)],
+    "zoomout_samples": [Interval(int, 1, None), None],
     "method": [Options(("auto", "rows", "exact", "lbfgs"))],
     "weights": [Satisfies(lambda w: isinstance(w, FmapWeights), "an FmapWeights",
                           examples=[{"descriptor": 1.0}])],
@@ -129,6 +131,10 @@ class FmapSettings:
     weights : energy weights (:class:`FmapWeights`)
     zoomout_to : final ZoomOut size
     zoomout_step : ZoomOut step
+    zoomout_samples : ZoomOut iterates on this many target vertices (seeded uniform samples,
+        :func:`~torch_awft.spectral.zoomout.sample_vertices`) when the target has more; the
+        final point map covers every vertex. None (default): every vertex, as in the paper.
+        For meshes of 10⁵ vertices, where each full iteration costs minutes.
     method : solver (:meth:`FmapProblem.solve`)
     """
 
@@ -137,6 +143,7 @@ class FmapSettings:
     zoomout_to: int = 100
     zoomout_step: int = 5
     method: str = "auto"
+    zoomout_samples: int | None = None
 
     def __post_init__(self) -> None:
         validate(vars(self), SETTINGS_CONSTRAINTS, "FmapSettings")
@@ -151,6 +158,7 @@ def match_shapes(
     zoomout_step: int = 5,
     method: str = "auto",
     return_fmap: bool = False,
+    zoomout_samples: int | None = None,
 ) -> NDArray[np.int64] | tuple[NDArray[np.int64], NDArray[np.float64]]:
     """For every vertex of X its match on Y, by a functional map (optionally ZoomOut-refined).
 
@@ -165,6 +173,8 @@ def match_shapes(
     zoomout_step : ZoomOut step
     method : solver (:meth:`FmapProblem.solve`)
     return_fmap : also return the functional map ``C_yx`` behind the point map
+    zoomout_samples : ZoomOut iterates on this many vertices of X when X has more
+        (:attr:`FmapSettings.zoomout_samples`)
 
     Returns
     -------
@@ -179,8 +189,9 @@ def match_shapes(
     if zoomout_to is None:
         p2p = point_map(c_yx, shape_y.evecs, shape_x.evecs)
     else:
+        samples = sample_vertices(shape_x.evecs.shape[0], zoomout_samples)
         c_yx, p2p = zoomout(c_yx, shape_y.evecs, shape_x.evecs, shape_x.mass,
-                            k_final=zoomout_to, step=zoomout_step)
+                            k_final=zoomout_to, step=zoomout_step, samples=samples)
     return (p2p, c_yx) if return_fmap else p2p
 
 

@@ -16,7 +16,21 @@ from numpy.typing import ArrayLike, NDArray
 from torch_awft.spectral._arrays import f64
 from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 
-__all__ = ["zoomout", "zoomout_energy"]
+__all__ = ["sample_vertices", "zoomout", "zoomout_energy"]
+
+
+def sample_vertices(n_vertices: int, n_samples: int | None, seed: int = 0) -> NDArray[np.int64] | None:
+    """``n_samples`` distinct vertex indices, uniformly at random (seeded), ascending; None
+    when ``n_samples`` is None or not smaller than ``n_vertices`` (use every vertex).
+
+    The samples :func:`zoomout` iterates on for a large target (its ``samples``).
+    """
+    if n_samples is None or n_samples >= n_vertices:
+        return None
+    if n_samples < 1:
+        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n_vertices, size=int(n_samples), replace=False))
 
 
 def zoomout(
@@ -30,6 +44,7 @@ def zoomout(
     adjoint: bool = False,
     dtype: type = np.float32,
     return_history: bool = False,
+    samples: ArrayLike | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]] | tuple[
     NDArray[np.float64], NDArray[np.int64], list[NDArray[np.int64]]
 ]:
@@ -38,6 +53,14 @@ def zoomout(
     Each iteration converts the current ``C`` to a point map (:func:`point_map`) and that map
     back to a functional map ``step`` larger (:func:`fmap_from_point_map`); the returned point
     map is the one of the final ``C`` (as pyFM's ``zoomout_refine(..., return_p2p=True)``).
+
+    With ``samples`` (target vertex indices, e.g. :func:`sample_vertices`) the iterations
+    compute the point map of those target vertices only and fit each ``C`` to it by
+    mass-weighted least squares, ``argmin Σ_{y∈S} m_y ‖Φ_tgt[y] C − Φ_src[T(y)]‖²`` (with every
+    vertex as samples this is the usual ``C = Φ_tgtᵀ M Π Φ_src``); the returned point map is
+    still computed for every target vertex, from the final ``C``. Each iteration then costs
+    O(S · N_src · k) instead of O(N_tgt · N_src · k): what makes ZoomOut usable on meshes of
+    10⁵ vertices (``S`` must be well above ``k_final``).
 
     Parameters
     ----------
@@ -48,7 +71,9 @@ def zoomout(
     k_final : final size (``k_final − k0`` a multiple of ``step``)
     step : size increase per iteration
     adjoint, dtype : point-map variant and nearest-neighbour precision (:func:`point_map`)
-    return_history : also return the point map of every iteration (the initial map first)
+    return_history : also return the point map of every iteration (the initial map first;
+        with ``samples``, the maps of the sampled vertices except the last)
+    samples : ndarray of shape (S,), int, optional; target vertices the iterations use
 
     Returns
     -------
@@ -65,18 +90,36 @@ def zoomout(
     if min(ps.shape[1], pt.shape[1]) < k_final:
         raise ValueError(f"k_final={k_final} exceeds the eigenfunctions given "
                          f"({ps.shape[1]} source, {pt.shape[1]} target)")
+    mass = f64(mass_tgt, "mass_tgt", 1)
+    if samples is None:
+        pts, weights = pt, None
+    else:
+        idx = np.asarray(samples, dtype=np.int64).reshape(-1)
+        if idx.size < k_final or idx.min() < 0 or idx.max() >= pt.shape[0]:
+            raise ValueError(f"samples must be at least k_final = {k_final} target vertices "
+                             f"in [0, {pt.shape[0]}), got {idx.size}")
+        pts, weights = pt[idx], mass[idx]
     history = []
     n_iter = (k_final - k1) // step
     for _ in range(n_iter):
-        p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
+        p2p = point_map(cm, ps, pts, adjoint=adjoint, dtype=dtype)
         history.append(p2p)
         k1, k2 = k1 + step, k2 + step
-        cm = fmap_from_point_map(p2p, ps[:, :k1], pt[:, :k2], mass_tgt)
+        if weights is None:
+            cm = fmap_from_point_map(p2p, ps[:, :k1], pt[:, :k2], mass)
+        else:
+            cm = _weighted_fit(pts[:, :k2], ps[p2p, :k1], weights)
     p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
     history.append(p2p)
     if return_history:
         return cm, p2p, history
     return cm, p2p
+
+
+def _weighted_fit(phi_t: NDArray, rhs: NDArray, weights: NDArray) -> NDArray[np.float64]:
+    """``argmin_C Σ_y w_y ‖φ_t(y) C − rhs(y)‖²`` (k_t, k_s), by a least-squares solve."""
+    sw = np.sqrt(weights)[:, None]
+    return np.linalg.lstsq(sw * phi_t, sw * rhs, rcond=None)[0]
 
 
 def zoomout_energy(

@@ -118,7 +118,8 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
                 p2p, c_yx = fmaps.match_shapes(
                     shape(desc_name, pair.x), shape(desc_name, pair.y),
                     weights=weights, zoomout_to=zoom, zoomout_step=settings.zoomout_step,
-                    method=settings.method, return_fmap=True)
+                    method=settings.method, return_fmap=True,
+                    zoomout_samples=settings.zoomout_samples)
                 if fmaps_out is not None:
                     fmaps_out[(label, pair.x, pair.y)] = c_yx
                 return p2p
