@@ -25,7 +25,6 @@ import statistics
 import time
 
 import numpy as np
-import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 from torch_awft.geometry import eigen

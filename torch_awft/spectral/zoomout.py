@@ -19,7 +19,8 @@ from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 __all__ = ["sample_vertices", "zoomout", "zoomout_energy"]
 
 
-def sample_vertices(n_vertices: int, n_samples: int | None, seed: int = 0) -> NDArray[np.int64] | None:
+def sample_vertices(n_vertices: int, n_samples: int | None,
+                    seed: int = 0) -> NDArray[np.int64] | None:
     """``n_samples`` distinct vertex indices, uniformly at random (seeded), ascending; None
     when ``n_samples`` is None or not smaller than ``n_vertices`` (use every vertex).
 
