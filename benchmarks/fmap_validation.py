@@ -41,20 +41,30 @@ def summary(records: list[dict]) -> dict:
 
 
 def plot(runs: dict[str, dict], png: str) -> None:
+    """One colour per input (the name before `` (``), a line style per further run of it,
+    the legend beside the axes."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4, 3.6), dpi=110)
+    fig = Figure(figsize=(8.0, 3.8), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
+    colours = {}
+    styles = ("-", "--", ":", "-.")
+    seen: dict[str, int] = {}
     for name, s in runs.items():
+        base = name.split(" (", 1)[0]
+        colour = colours.setdefault(base, f"C{len(colours) % 10}")
+        style = styles[seen.get(base, 0) % len(styles)]
+        seen[base] = seen.get(base, 0) + 1
         epochs, errs = zip(*s["curve"], strict=True)
-        ax.plot(epochs, [100 * e for e in errs], marker=".", label=name)
+        ax.plot(epochs, [100 * e for e in errs], marker=".", color=colour, linestyle=style,
+                label=name)
     ax.set_xlabel("epoch (60 training pairs each)")
     ax.set_ylabel("validation error ×100 (FAUST_r 70–79)")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     Path(png).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png)
