@@ -137,14 +137,21 @@ def test_solvers_agree_and_gradient_is_exact(bumpy_pair):
     assert e0 - quad == pytest.approx(full.energy(np.zeros_like(c)), rel=1e-9, abs=1e-12)
 
 
-def test_zoomout_refines_a_near_isometric_pair():
+@pytest.fixture(scope="module")
+def human_poses():
+    """Two poses of one synthetic human (the truth is the identity): the shapes, their HKS
+    spectral shapes (k = 10) and the functional map solved from them."""
     from torch_awft.data.synthetic import SyntheticHumans
 
     ds = SyntheticHumans(n_subjects=1, n_poses=2, resolution=1, seed=0)
     x, y = ds[0], ds[1]
     bx, by = _iso(x.mesh, 60), _iso(y.mesh, 60)
     sx, sy = _shape(_hks(bx[1], bx[0]), bx, k=10), _shape(_hks(by[1], by[0]), by, k=10)
-    c = fmaps.fmap_problem(sy, sx).solve()
+    return y, sx, sy, fmaps.fmap_problem(sy, sx).solve()
+
+
+def test_zoomout_refines_a_near_isometric_pair(human_poses):
+    y, sx, sy, c = human_poses
     # (1) at a fixed size ZoomOut's two steps (pull-back nearest neighbours, projection)
     # alternately minimise F(T, C) = ‖Φ_X C − Π_T Φ_Y‖²_M, so F never increases
     cm, res = c, []
@@ -171,14 +178,8 @@ def test_zoomout_refines_a_near_isometric_pair():
     assert err1 < 0.5 * err0
 
 
-def test_sampled_zoomout_matches_the_full_one():
-    from torch_awft.data.synthetic import SyntheticHumans
-
-    ds = SyntheticHumans(n_subjects=1, n_poses=2, resolution=1, seed=0)
-    x, y = ds[0], ds[1]
-    bx, by = _iso(x.mesh, 60), _iso(y.mesh, 60)
-    sx, sy = _shape(_hks(bx[1], bx[0]), bx, k=10), _shape(_hks(by[1], by[0]), by, k=10)
-    c = fmaps.fmap_problem(sy, sx).solve()
+def test_sampled_zoomout_matches_the_full_one(human_poses):
+    y, sx, sy, c = human_poses
     full = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2)
     # every vertex as a sample: the weighted least squares is the usual projection
     every = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2,
