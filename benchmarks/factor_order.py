@@ -1,11 +1,13 @@
-"""Benchmark: SuperLU factorisation of ``K − τA`` in the file's vertex order and after RCM.
+"""Benchmark: SuperLU factorisation of ``K − τA`` in the file's vertex order, after RCM, and
+after a random renumbering.
 
 The fast eigen-solver (``torch_awft.geometry.eigen``, method ``"fast"``) renumbers the
 vertices by reverse Cuthill–McKee before SuperLU's minimum-degree ordering (``_preorder``);
 ``"fast-v1"`` does not. This script measures why, side by side in one process: for each mesh,
 the isotropic cotangent operator at the solver's first shift (Weyl estimate of λ_{0.6k}) is
-factored both ways (alternated, ``--repeats`` times, median CPU seconds), with the fill
-(nnz of L + U), the inertia count, the time of one 8-column solve and the ratio plain / RCM.
+factored in each order (alternated, ``--repeats`` times, median CPU seconds), with the time of
+the renumbering itself, the fill (nnz of L + U), the inertia count, the time of one
+8-column solve and the factorisation time as a multiple of the RCM one.
 A factorisation that exceeds ``--limit`` CPU seconds is reported as such (it runs in a child
 process that is stopped there).
 
@@ -41,31 +43,44 @@ def operator(path: str, k: int):
     return stiff, mass, shift
 
 
-def factor_once(path: str, k: int, rcm: bool) -> dict:
+ORDERS = ("file order", "RCM", "random")
+
+
+def _permutation(order: str, stiff) -> np.ndarray | None:
+    if order == "RCM":
+        return eigen._preorder(stiff)
+    if order == "random":
+        return np.random.default_rng(0).permutation(stiff.shape[0])
+    return None
+
+
+def factor_once(path: str, k: int, order: str) -> dict:
     with threadpool_limits(1):
         stiff, mass, shift = operator(path, k)
-        perm = eigen._preorder(stiff) if rcm else None
+        t = time.process_time()
+        perm = _permutation(order, stiff)
+        renumber = time.process_time() - t
         t = time.process_time()
         lu, count = eigen._factor(stiff, mass, shift, perm)
         seconds = time.process_time() - t
-        inner = lu.lu if rcm else lu
+        inner = lu if perm is None else lu.lu
         rhs = np.random.default_rng(0).standard_normal((mass.size, 8))
         t = time.process_time()
         lu.solve(rhs)
         solve = time.process_time() - t
-    return {"factor_cpu_s": seconds, "solve8_cpu_s": solve, "count": count,
-            "fill": int(inner.L.nnz + inner.U.nnz), "n": int(mass.size)}
+    return {"renumber_cpu_s": renumber, "factor_cpu_s": seconds, "solve8_cpu_s": solve,
+            "count": count, "fill": int(inner.L.nnz + inner.U.nnz), "n": int(mass.size)}
 
 
-def _child(queue, path, k, rcm):
-    queue.put(factor_once(path, k, rcm))
+def _child(queue, path, k, order):
+    queue.put(factor_once(path, k, order))
 
 
-def timed(path: str, k: int, rcm: bool, limit: float) -> dict | None:
+def timed(path: str, k: int, order: str, limit: float) -> dict | None:
     """``factor_once`` in a child process, or None past ``limit`` seconds."""
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_child, args=(queue, path, k, rcm))
+    proc = ctx.Process(target=_child, args=(queue, path, k, order))
     proc.start()
     proc.join(limit)
     if proc.is_alive():
@@ -73,6 +88,15 @@ def timed(path: str, k: int, rcm: bool, limit: float) -> dict | None:
         proc.join()
         return None
     return queue.get()
+
+
+def _median(runs: list[dict]) -> dict | None:
+    """Median times and the (order-independent) fill, count and N of the finished runs."""
+    if not runs:
+        return None
+    times = ("renumber_cpu_s", "factor_cpu_s", "solve8_cpu_s")
+    return ({key: statistics.median(r[key] for r in runs) for key in times}
+            | {key: runs[0][key] for key in ("fill", "count", "n")})
 
 
 def main() -> None:
@@ -83,40 +107,32 @@ def main() -> None:
     ap.add_argument("--limit", type=float, default=900.0,
                     help="seconds after which a factorisation is stopped")
     args = ap.parse_args()
-    rows = []
+    print("| mesh | N | order | renumber CPU s | factor CPU s | fill (nnz L+U) "
+          "| 8-column solve CPU s | inertia count | factor / RCM factor |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|")
     for path in args.meshes:
-        runs: dict[str, list[dict]] = {"file order": [], "RCM": []}
+        finished: dict[str, list[dict]] = {order: [] for order in ORDERS}
+        stopped: set[str] = set()
         for _ in range(args.repeats):
-            for label, rcm in (("file order", False), ("RCM", True)):
-                r = timed(path, args.k, rcm, args.limit)
-                runs[label].append(r if r is not None else {"timeout": args.limit})
+            for order in ORDERS:  # alternated, so that load changes hit every order alike
+                if order in stopped:
+                    continue
+                r = timed(path, args.k, order, args.limit)
                 if r is None:
-                    break
-        med = {}
-        for label, rs in runs.items():
-            done = [r for r in rs if "timeout" not in r]
-            med[label] = None if not done else {
-                key: statistics.median(r[key] for r in done)
-                for key in ("factor_cpu_s", "solve8_cpu_s")} | {
-                key: done[0][key] for key in ("fill", "count", "n")}
-        row = {"mesh": path, "k": args.k, **{lbl: m for lbl, m in med.items()}}
-        print(json.dumps(row), flush=True)
-        rows.append(row)
-    print("\n| mesh | N | order | factor CPU s | fill (nnz L+U) | 8-column solve CPU s "
-          "| inertia count | factor ratio file/RCM |")
-    print("|---|---:|---|---:|---:|---:|---:|---:|")
-    for row in rows:
-        plain, rcm = row["file order"], row["RCM"]
-        ratio = (f"{plain['factor_cpu_s'] / rcm['factor_cpu_s']:.1f}"
-                 if plain and rcm else f"> {args.limit / rcm['factor_cpu_s']:.0f}" if rcm else "-")
-        for label in ("file order", "RCM"):
-            m = row[label]
-            name = row["mesh"].rsplit("/", 1)[-1]
+                    stopped.add(order)
+                else:
+                    finished[order].append(r)
+        med = {order: _median(rs) for order, rs in finished.items()}
+        print(json.dumps({"mesh": path, "k": args.k, **med}), flush=True)
+        name, rcm = path.rsplit("/", 1)[-1], med["RCM"]
+        for order, m in med.items():
             if m is None:
-                print(f"| {name} | | {label} | > {args.limit:.0f} (stopped) | | | | {ratio} |")
-            else:
-                print(f"| {name} | {m['n']} | {label} | {m['factor_cpu_s']:.2f} | {m['fill']:,} | "
-                      f"{m['solve8_cpu_s']:.3f} | {m['count']} | {ratio} |")
+                print(f"| {name} | | {order} | | > {args.limit:.0f} (stopped) | | | | |")
+                continue
+            ratio = f"{m['factor_cpu_s'] / rcm['factor_cpu_s']:.1f}" if rcm else "-"
+            print(f"| {name} | {m['n']} | {order} | {m['renumber_cpu_s']:.4f} | "
+                  f"{m['factor_cpu_s']:.2f} | {m['fill']:,} | {m['solve8_cpu_s']:.3f} | "
+                  f"{m['count']} | {ratio} |", flush=True)
 
 
 if __name__ == "__main__":
