@@ -30,6 +30,12 @@ The meshes are derived from licensed data (FAUST terms): write them outside the 
 
     python benchmarks/remesh_faust_r.py --data-root $AWFT_DATA_ROOT \
         --out /work/scratch/faust_r_remeshed
+
+The same recipe with another seed and a milder stretch gives the copies of the training and
+validation shapes for mesh augmentation (``train_fmap.py --augment-remeshed FOLDER``): ::
+
+    python benchmarks/remesh_faust_r.py --data-root $AWFT_DATA_ROOT --shapes 0-79 \
+        --seed 20261225 --stretch 2 --out /work/scratch/faust_r_remeshed_train
 """
 
 from __future__ import annotations
@@ -137,12 +143,12 @@ class _Mesh:
         return np.array(self.v)[used], remap[f]
 
 
-def remesh(v: np.ndarray, f: np.ndarray,
-           rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
+def remesh(v: np.ndarray, f: np.ndarray, rng: np.random.Generator,
+           stretch: float = _STRETCH) -> tuple[np.ndarray, np.ndarray, dict]:
     """The three steps of the module docstring on one mesh; returns vertices, faces, info."""
     d = rng.normal(size=3)
     d /= np.linalg.norm(d)
-    stretched = v + (_STRETCH - 1.0) * (v @ d)[:, None] * d
+    stretched = v + (stretch - 1.0) * (v @ d)[:, None] * d
     mesh = _Mesh(v, f)
     target = int(round(len(v) * rng.uniform(0.45, 0.55)))
     e = _edges(f)
@@ -200,18 +206,24 @@ def main() -> None:
     ap.add_argument("--data-root")
     ap.add_argument("--out", required=True)
     ap.add_argument("--shapes", default="80-99", help="id range, e.g. 80-99")
+    ap.add_argument("--seed", type=int, default=_SEED,
+                    help="base seed (shape k uses [seed, k]; default: the test set's)")
+    ap.add_argument("--stretch", type=float, default=_STRETCH,
+                    help="anisotropy of the decimation (1: isotropic; default: the test set's 3)")
     args = ap.parse_args()
+    if args.stretch < 1.0:
+        ap.error("--stretch must be at least 1")
     src = resolve_root(args.data_root, "remesh_faust_r") / "FAUST_r"
     out = Path(args.out)
     (out / "corres").mkdir(parents=True, exist_ok=True)
     lo, hi = (int(x) for x in args.shapes.split("-"))
-    manifest = {"recipe": {"seed": _SEED, "stretch": _STRETCH, "min_quality": _MIN_QUALITY,
+    manifest = {"recipe": {"seed": args.seed, "stretch": args.stretch, "min_quality": _MIN_QUALITY,
                            "jitter_edges": _JITTER, "source": str(src)}, "shapes": {}}
     for k in range(lo, hi + 1):
         name = f"tr_reg_{k:03d}"
         m = load_mesh(src / "off" / f"{name}.ply")
         v, f = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
-        nv, nf, info = remesh(v, f, np.random.default_rng([_SEED, k]))
+        nv, nf, info = remesh(v, f, np.random.default_rng([args.seed, k]), args.stretch)
         new = load_mesh(nv, nf, source=name)  # validates (manifold, no degenerate faces)
         tree = cKDTree(nv)
         sqrt_area = float(np.sqrt(new.area))

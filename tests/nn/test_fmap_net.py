@@ -238,6 +238,12 @@ def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cach
     assert np.mean(p_self == np.arange(x.n_vertices)) > 0.95
     pz, cz = predict_map(model, x.mesh, y.mesh, cache=cache, zoomout=True)
     assert pz.shape == (x.n_vertices,) and cz.shape[0] > model.k
+    # ZoomOut's size, step and samples are the caller's
+    k1 = model.k + 6
+    ps, cs = predict_map(model, x.mesh, y.mesh, cache=cache, zoomout=True, zoomout_to=k1,
+                         zoomout_step=3, zoomout_samples=200)
+    assert cs.shape == (k1, k1) and ps.shape == (x.n_vertices,)
+    assert 0 <= ps.min() and ps.max() < y.n_vertices
 
 
 def test_resume_gives_bit_identical_weights(cache, tmp_path):
@@ -273,6 +279,46 @@ def test_other_inputs_train(cache, tmp_path, inp):
     res = T.train(cfg(cache, **{"train.epochs": 2, "input": inp}), out=tmp_path / inp,
                   progress=False)
     assert res.model.method == inp and all(math.isfinite(r["val_err"]) for r in res.metrics)
+
+
+def _write_copies(ds, indices, folder: Path) -> None:
+    """Each shape of ``indices`` written to ``folder`` with its vertices in a random order and
+    its .vts rows carried through (a "remeshing" whose answer is known)."""
+    import trimesh
+
+    (folder / "corres").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in indices:
+        s = ds[i]
+        perm = rng.permutation(s.n_vertices)  # new vertex v is old vertex perm[v]
+        inv = np.argsort(perm)
+        v, f = np.asarray(s.mesh.vertices), np.asarray(s.mesh.faces)
+        trimesh.Trimesh(v[perm], inv[f], process=False).export(folder / f"{s.name}.ply")
+        np.savetxt(folder / "corres" / f"{s.name}.vts", inv[s.vts] + 1, fmt="%d")
+
+
+def test_remeshed_copies_join_training_and_validation(cache, tmp_path):
+    ds = T.make_dataset(cfg(cache))
+    _write_copies(ds, [0, 1, 2, 3], tmp_path / "copies")
+    res = T.train(cfg(cache, **{"train.epochs": 1, "val.n_pairs": 12,
+                                "train.augment_remeshed": str(tmp_path / "copies")}),
+                  out=tmp_path / "aug", progress=False)
+    val = res.metrics[-1]["val"]["pairs"]
+    names = {ds[2].name, ds[3].name}
+    copies = {f"{n}@remeshed" for n in names}
+    # every ordered pair of the 2 validation shapes and their 2 copies, each once
+    assert sorted((a, b) for a, b, _ in val) == sorted(
+        (a, b) for a in names | copies for b in names | copies if a != b)
+    assert all(math.isfinite(e) for *_, e in val)
+    # a shape and its own vertex-permuted copy: nearest features find the permutation
+    own = [e for a, b, e in val if b == f"{a}@remeshed"]
+    assert len(own) == 2 and max(own) < 0.02
+    (tmp_path / "copies" / f"{ds[1].name}.ply").unlink()
+    with pytest.raises(ConfigError, match=f"augment_remeshed: .* no copy of {ds[1].name}"):
+        T.train(cfg(cache, **{"train.augment_remeshed": str(tmp_path / "copies")}),
+                out=tmp_path / "aug2", progress=False)
+    with pytest.raises(ConfigError, match="augment_remeshed"):
+        T.load_fmap_config({"train": {"augment_remeshed": 3}})
 
 
 def test_config_and_checkpoint_errors(cache, tmp_path):

@@ -307,7 +307,8 @@ class Matcher:
         extras: dict[str, Any] = {}
         if self.kind == "learned":
             p2p, c_xy = _predict_learned(self._model, self.checkpoint, x.mesh, y.mesh,
-                                         self.cache, "zoomout" in self.pipeline)
+                                         self.cache, "zoomout" in self.pipeline,
+                                         self.fmap_settings)
             extras["C_xy"] = c_xy
         elif self.pipeline == "nn":
             from torch_awft.eval.matching import nearest_neighbours
@@ -348,10 +349,13 @@ def _load_learned(checkpoint: str):
     return fmap_net.load_fmap_checkpoint(checkpoint)
 
 
-def _predict_learned(model, checkpoint, mesh_x, mesh_y, cache, zoomout):
+def _predict_learned(model, checkpoint, mesh_x, mesh_y, cache, zoomout, settings):
     from torch_awft.nn.fmap_net import predict_map
 
-    p2p, c_xy = predict_map(model, mesh_x, mesh_y, cache=cache, zoomout=zoomout)
+    # the network gives the initial map (its own k); ZoomOut follows the user's settings
+    p2p, c_xy = predict_map(model, mesh_x, mesh_y, cache=cache, zoomout=zoomout,
+                            zoomout_to=settings.zoomout_to, zoomout_step=settings.zoomout_step,
+                            zoomout_samples=settings.zoomout_samples)
     p2p = np.asarray(p2p)
     if p2p.shape != (mesh_x.n_vertices,) or p2p.min() < 0 or p2p.max() >= mesh_y.n_vertices:
         raise TorchAWFTError(f"{checkpoint}: the network returned a map of shape {p2p.shape} "

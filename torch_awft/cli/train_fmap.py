@@ -29,6 +29,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, help="overrides train.max_minutes")
     p.add_argument("--loss", choices=_LOSSES, help="overrides train.loss")
     p.add_argument("--device", help="torch device (overrides 'device')")
+    p.add_argument("--augment-remeshed", metavar="FOLDER",
+                   help="remeshed copies of the shapes (overrides train.augment_remeshed)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     p.add_argument("--export", metavar="CKPT", help="write the shipped form of CKPT to --to")
     p.add_argument("--to", metavar="PATH", help="destination of --export")
@@ -55,6 +57,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     overrides = {"data_root": args.data_root, "train.epochs": args.epochs,
                  "train.loss": args.loss, "train.max_minutes": args.max_minutes,
                  "input": args.input, "device": args.device,
+                 "train.augment_remeshed": args.augment_remeshed,
                  "seed": args.seed, "cache": args.cache, "threads": args.threads}
     command = " ".join([prog or "python training/train_fmap.py", *argv])
     res, status = _run_trainer(args, train, overrides=overrides,

@@ -280,11 +280,14 @@ def shape_for_mesh(model: FmapNet, mesh: Any, *, cache: Any = None, name: str = 
 @torch.no_grad()
 def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool = False,
                    zoomout_to: int = 100, zoomout_step: int = 5, feat_x: Tensor | None = None,
-                   feat_y: Tensor | None = None
+                   feat_y: Tensor | None = None, zoomout_samples: int | None = None
                    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`); ``feat_x`` /
     ``feat_y`` are the shapes' features when already computed (``model.features``, eval
     mode), so that many pairs share them."""
+    if zoomout_step < 1 or zoomout_to < 1:
+        raise ValueError(f"zoomout_to and zoomout_step must be >= 1, got {zoomout_to} and "
+                         f"{zoomout_step}")
     was = model.training
     model.eval()
     try:
@@ -305,13 +308,17 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
         mass_x = x.ops.mass.double().numpy()
         c_yx = fmaps.fmap_from_point_map(p2p, phi_y[:, :k0], phi_x[:, :k0], mass_x)
         if k1 > k0:
-            c_yx, p2p = fmaps.zoomout(c_yx, phi_y, phi_x, mass_x, k_final=k1, step=zoomout_step)
+            samples = fmaps.sample_vertices(phi_x.shape[0], zoomout_samples)
+            c_yx, p2p = fmaps.zoomout(c_yx, phi_y, phi_x, mass_x, k_final=k1, step=zoomout_step,
+                                      samples=samples)
         c_xy = np.ascontiguousarray(c_yx.T)  # adjoint: C is orthogonal for an isometry
     return np.asarray(p2p, np.int64), c_xy
 
 
 def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
-                zoomout: bool = False) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+                zoomout: bool = False, zoomout_to: int = 100, zoomout_step: int = 5,
+                zoomout_samples: int | None = None
+                ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Match two meshes with a trained model; computes the bases and inputs it needs.
 
     Parameters
@@ -319,15 +326,19 @@ def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
     model : :class:`FmapNet` (:func:`load_fmap_checkpoint`)
     mesh_x, mesh_y : :class:`~torch_awft.geometry.mesh.Mesh`
     cache : bases cache folder or :class:`~torch_awft.geometry.cache.BasesCache` (None: none)
-    zoomout : refine the map from the features by ZoomOut (k → 100 in steps of 5)
+    zoomout : refine the map from the features by ZoomOut (k → ``zoomout_to`` in steps of
+        ``zoomout_step``, capped at the eigenpairs of the shapes' bases)
+    zoomout_samples : ZoomOut iterates on this many vertices of X when X has more (as
+        :attr:`~torch_awft.spectral.fmaps.FmapSettings.zoomout_samples`; None: every vertex)
 
     Returns
     -------
     map_xy : (N_x,) int64, ``map_xy[i]`` = the vertex of Y matched to vertex i of X (nearest
         features, or ZoomOut's map)
     C_xy : (K_y, K_x) float64 functional map X → Y: the network's (k × k) without ZoomOut;
-        with it, the adjoint of ZoomOut's final map (100 × 100)
+        with it, the adjoint of ZoomOut's final map (``zoomout_to`` square)
     """
     x = shape_for_mesh(model, mesh_x, cache=cache, name="x")
     y = shape_for_mesh(model, mesh_y, cache=cache, name="y")
-    return predict_shapes(model, x, y, zoomout=zoomout)
+    return predict_shapes(model, x, y, zoomout=zoomout, zoomout_to=zoomout_to,
+                          zoomout_step=zoomout_step, zoomout_samples=zoomout_samples)

@@ -12,7 +12,9 @@ What it does
 ------------
 1. One dataset (``dataset: faust_r | synthetic``) and two disjoint lists of its shapes:
    ``shapes.train`` and ``shapes.val`` (FAUST_r default: 0–69 and 70–79, for checkpoint
-   selection; the test shapes 80–99 are never read).
+   selection; the test shapes 80–99 are never read).  With ``train.augment_remeshed``, the
+   remeshed copies of those shapes in that folder (same file stems, ``.vts`` rows) join each
+   list, so training and validation pairs mix originals and copies (mesh augmentation).
 2. Per shape, once: the ``input`` channels (:data:`torch_awft.nn.fmap_net.INPUTS`), the first
    ``model.k_diffusion`` isotropic eigenpairs and DiffusionNet's tangent gradient operators,
    from the ``paper-awft`` bases of the precompute cache; kept content-addressed in
@@ -60,7 +62,7 @@ import os
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +80,12 @@ from torch_awft.training.fmap_config import (
     _shape_ids,
     load_fmap_config,
 )
-from torch_awft.training.fmap_data import make_dataset, model_code_hash, prepare_shapes
+from torch_awft.training.fmap_data import (
+    make_dataset,
+    model_code_hash,
+    prepare_shapes,
+    remeshed_copies,
+)
 from torch_awft.training.fmap_model import (
     _in_channels,
     build_model,
@@ -93,7 +100,7 @@ from torch_awft.training.loop import EpochStats, TrainingTask, run_training
 # import path
 __all__ = ["CONSTRAINTS", "DEFAULTS", "FmapTask", "FmapTrainResult", "export_model",
            "load_fmap_config", "make_dataset", "model_code_hash", "pair_loss",
-           "prepare_shapes", "train", "validate"]
+           "prepare_shapes", "remeshed_copies", "train", "validate"]
 
 log = logging.getLogger("torch_awft.training.fmap")
 
@@ -147,9 +154,15 @@ class FmapTask(TrainingTask):
             raise ConfigError(f"shapes.val overlaps shapes.train (first: {both[0]})")
         shapes = prepare_shapes(ds, train_idx, cfg, progress=progress, desc="train shapes")
         val_shapes = prepare_shapes(ds, val_idx, cfg, progress=progress, desc="val shapes")
+        if tc["augment_remeshed"] is not None:
+            # the copies join under keys len(ds) + their index, so pairs mix both freely
+            copies, at = remeshed_copies(cfg, ds, train_idx + val_idx)
+            extra = prepare_shapes(copies, at, cfg, progress=progress, desc="remeshed copies")
+            for d, idx in ((shapes, at[:len(train_idx)]), (val_shapes, at[len(train_idx):])):
+                d.update({len(ds) + j: replace(extra[j], name=f"{extra[j].name}@remeshed")
+                          for j in idx})
+            train_idx, val_idx = sorted(shapes), sorted(val_shapes)
         if device.type != "cpu":
-            from dataclasses import replace
-
             for d in (shapes, val_shapes):
                 for i, s in d.items():
                     d[i] = replace(s, ops=s.ops.to(device), desc=s.desc.to(device))

@@ -52,6 +52,10 @@ DEFAULTS: dict[str, Any] = {
         "w_couple": 1.0,  # spatial-spectral coupling with the soft point map (0: off)
         "coupling_rows": 1024,  # rows of Y per direction in the coupling term (None: all)
         "augment_rotation": None,  # random rotations (None: for the xyz input only)
+        # folder of remeshed copies of the dataset's shapes (same file stems, .vts rows, e.g.
+        # from benchmarks/remesh_faust_r.py): the copies of the train and val shapes join
+        # them, and pairs are drawn among originals and copies alike (None: off)
+        "augment_remeshed": None,
         "lr": 1.0e-3,
         "weight_decay": 1.0e-4,
         "lr_schedule": "cosine",  # constant | cosine
@@ -124,6 +128,8 @@ CONSTRAINTS = {
     "train.loss": [Options(_LOSSES)],
     "train.coupling_rows": [*_INT1, None],
     "train.augment_rotation": [Boolean(), None],
+    "train.augment_remeshed": [Satisfies(lambda v: isinstance(v, (str, os.PathLike)),
+                                         "a folder path", examples=[1, True]), None],
     **{f"train.{key}": [Interval(float, 0, None)]
        for key in ("w_sup", "w_orth", "w_lap", "w_bij", "w_couple", "weight_decay")},
     "train.lr": _REAL_POS,

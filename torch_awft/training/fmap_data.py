@@ -23,7 +23,7 @@ from torch_awft.errors import ConfigError
 from torch_awft.nn.descriptor_cache import descriptor_code_hash
 from torch_awft.training.common import resolve_cache
 
-__all__ = ["make_dataset", "model_code_hash", "prepare_shapes"]
+__all__ = ["make_dataset", "model_code_hash", "prepare_shapes", "remeshed_copies"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -59,6 +59,35 @@ def make_dataset(cfg: Mapping[str, Any], split: str = "train"):
     from torch_awft.data.faust_r import FaustR
 
     return FaustR(cfg["data_root"], split=split, **kw)
+
+
+def remeshed_copies(cfg: Mapping[str, Any], dataset: Any,
+                    indices: Sequence[int]) -> tuple[Any, list[int]]:
+    """The folder ``train.augment_remeshed`` as a :class:`~torch_awft.data.MeshFolder` (bases
+    through the same cache and precompute config as ``dataset``) and, for each of
+    ``indices`` (shapes of ``dataset``), the index of its copy in it (same file stem).
+
+    Raises
+    ------
+    ConfigError
+        The folder does not exist, holds no meshes, or lacks the copy of one of the shapes.
+    """
+    from torch_awft.data.folder import MeshFolder
+    from torch_awft.errors import TorchAWFTError
+
+    root = Path(cfg["train"]["augment_remeshed"]).expanduser()
+    try:
+        copies = MeshFolder(root, cache=dataset.cache, precompute_config=dataset.precompute_config)
+    except TorchAWFTError as exc:
+        raise ConfigError(f"train.augment_remeshed: {exc}") from None
+    where = {name: i for i, name in enumerate(copies.names)}
+    out = []
+    for i in indices:
+        name = dataset.names[i]
+        if name not in where:
+            raise ConfigError(f"train.augment_remeshed: {root} has no copy of {name}")
+        out.append(where[name])
+    return copies, out
 
 
 def _input_key(sample: Any, cfg: Mapping[str, Any]) -> str:

@@ -88,7 +88,8 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
                 (sx, fx), (sy, fy) = inputs[pair.x], inputs[pair.y]
                 p2p, _ = predict_shapes(model, sx, sy, zoomout=zoom, feat_x=fx, feat_y=fy,
                                         zoomout_to=settings.zoomout_to,
-                                        zoomout_step=settings.zoomout_step)
+                                        zoomout_step=settings.zoomout_step,
+                                        zoomout_samples=settings.zoomout_samples)
                 return p2p
 
             label = f"{model.method}+{base}"
