@@ -199,6 +199,8 @@ CLI = [
      "'--fmap-k' must be an int in [1, inf), got 0"),
     ("evaluate --limit-pairs 0", ["evaluate", "--limit-pairs", "0", "--out", "{out}"],
      "'--limit-pairs' must be an int in [1, inf) or None, got 0"),
+    ("evaluate --zoomout-samples 0", ["evaluate", "--zoomout-samples", "0", "--out", "{out}"],
+     "'--zoomout-samples' must be an int in [1, inf) or None, got 0"),
     ("match --zoomout-samples 0", ["match", "{mesh}", "{mesh}", "--zoomout-samples", "0",
                                    "--out", "{out}"],
      "'--zoomout-samples' must be an int in [1, inf) or None, got 0"),

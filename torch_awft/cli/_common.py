@@ -50,6 +50,25 @@ SCHEDULER_HELP = (
 )
 
 
+def _add_fmap_args(p: argparse.ArgumentParser) -> None:
+    """The functional-map options of ``match`` and ``evaluate`` (:class:`FmapSettings`)."""
+    p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
+    p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
+    p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
+    p.add_argument("--zoomout-samples", type=int, default=None, metavar="S",
+                   help="ZoomOut iterates on S random vertices of each source mesh that has "
+                        "more, the final map covers all (default: every vertex; for meshes of "
+                        "1e5 vertices, e.g. 10000)")
+
+
+def _fmap_settings(args: argparse.Namespace):
+    """:class:`FmapSettings` from the options of :func:`_add_fmap_args`."""
+    from torch_awft.spectral.fmaps import FmapSettings
+
+    return FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
+                        zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples)
+
+
 def _add_scheduler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default="auto", metavar="{auto,none,local,tcp://HOST:PORT}",
                    help=SCHEDULER_HELP)

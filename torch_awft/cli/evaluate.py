@@ -6,7 +6,12 @@ import argparse
 import sys
 import time
 
-from torch_awft.cli._common import _check_cache_option, _collection, _scheduler
+from torch_awft.cli._common import (
+    _check_cache_option,
+    _collection,
+    _fmap_settings,
+    _scheduler,
+)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -49,10 +54,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     mode = _scheduler(args, len(used), args.cache is not None)
     if mode != "none" or args.cache:  # a cache: the manifest, whatever the scheduler
         _evaluate_bases(args, mode, ds, used, methods, frames)
-    from torch_awft.spectral.fmaps import FmapSettings
-
-    settings = FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
-                            zoomout_step=args.zoomout_step)
+    settings = _fmap_settings(args)
     results = run_evaluation(ds, pairs, methods, args.out, frames=frames, cache=args.cache,
                              geodesic_method=args.geodesic, progress=not args.quiet,
                              pipeline=args.pipeline, fmap_settings=settings,

@@ -19,6 +19,7 @@ import sys
 from collections.abc import Sequence
 
 from torch_awft.cli._common import (
+    _add_fmap_args,
     _add_precompute_args,
     _add_repair_arg,
     _add_scheduler_args,
@@ -101,9 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "fmap+orient+zoomout, learned-fmap[+zoomout]:CKPT (a file or a shipped "
                         "model name, e.g. faust_r); non-nn rows are "
                         "<method>+<pipeline> with geodesic metrics only")
-    p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
-    p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
-    p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
+    _add_fmap_args(p)
     p.add_argument("--out", required=True, help="report folder")
     _add_repair_arg(p)
     _add_scheduler_args(p)

@@ -23,7 +23,7 @@ _MESH_SUFFIXES = (".off", ".ply", ".obj", ".mat", ".stl")
 def add_match_arguments(p: argparse.ArgumentParser) -> None:
     """The arguments of ``torch-awft match`` (added to a subparser)."""
     from torch_awft.apps.match import MatchPipelines
-    from torch_awft.cli._common import _add_scheduler_args
+    from torch_awft.cli._common import _add_fmap_args, _add_scheduler_args
     from torch_awft.geometry.mesh import REPAIR_HELP
 
     p.add_argument("source", nargs="?", help="source mesh (every vertex gets a target vertex)")
@@ -43,13 +43,7 @@ def add_match_arguments(p: argparse.ArgumentParser) -> None:
                    help="curvature frames of the AWFT operators (default aligned)")
     p.add_argument("--cache", help="precompute cache folder (bases are reused across runs)")
     p.add_argument("--repair", action="store_true", help=REPAIR_HELP)
-    p.add_argument("--fmap-k", type=int, default=30, help="functional map size (default 30)")
-    p.add_argument("--zoomout-to", type=int, default=100, help="ZoomOut target size")
-    p.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
-    p.add_argument("--zoomout-samples", type=int, default=None, metavar="S",
-                   help="ZoomOut iterates on S random vertices of each source mesh that has "
-                        "more, the final map covers all (default: every vertex; for meshes of "
-                        "1e5 vertices, e.g. 10000)")
+    _add_fmap_args(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--one-based", action="store_true",
                    help="write 1-based vertex ids in .map.txt (the .npy stays 0-based)")
@@ -132,7 +126,7 @@ def _prefetch_bases(args, matcher, paths: list[str]) -> None:
 def cmd_match(args: argparse.Namespace) -> int:
     """Body of ``torch-awft match``; returns the exit status (1 when any pair failed)."""
     from torch_awft.apps.match import Matcher, pair_stem
-    from torch_awft.spectral.fmaps import FmapSettings
+    from torch_awft.cli._common import _fmap_settings
 
     if args.pairs:
         if args.source or args.target:
@@ -142,10 +136,8 @@ def cmd_match(args: argparse.Namespace) -> int:
         pairs = [(args.source, args.target, "")]
     else:
         raise ConfigError("give SOURCE TARGET or --pairs FILE")
-    settings = FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
-                            zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples)
     matcher = Matcher(args.method, args.pipeline, checkpoint=args.checkpoint, cache=args.cache,
-                      frames=args.frames, fmap_settings=settings, repair=args.repair)
+                      frames=args.frames, fmap_settings=_fmap_settings(args), repair=args.repair)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stems = [pair_stem(s, t) for s, t, _ in pairs]

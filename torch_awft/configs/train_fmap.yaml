@@ -44,6 +44,8 @@ train:
   lr_schedule: cosine
   lr_min_factor: 0.05
   grad_clip: 1.0
+  augment_remeshed: null      # folder of remeshed copies of the shapes (same stems, .vts rows;
+                              # benchmarks/remesh_faust_r.py): they join train and val (--augment-remeshed)
 val:
   n_pairs: 10
   seed: 0
