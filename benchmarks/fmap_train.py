@@ -9,6 +9,12 @@ channels and gradient operators in ``<cache>/fmap_inputs``), the default model o
 step) and inference pairs (features, fmap, nearest-feature map), interleaved, median.  Prints
 JSON lines and ratios to the 0.3 s-per-training-pair target; peak RSS at the end.
 
+Also, per input: the floating-point work of the matrix products of one training step
+(forward and backward; a sparse factor counted by its non-zeros; elementwise work not
+counted, so a lower bound), and the float32
+matmul peak measured in the same run at each thread count (best of 3 products of 2000²); their
+ratio is the fastest the step could run on this machine, whatever the code.
+
     OMP_NUM_THREADS=2 python benchmarks/fmap_train.py --cache /work/cache \\
         --data-root $AWFT_DATA_ROOT --inputs awft,wks --repeats 5
 """
@@ -22,6 +28,7 @@ import statistics
 import time
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 
 TARGET_S = 0.3
 
@@ -55,6 +62,7 @@ def main() -> None:
         gen = torch.Generator().manual_seed(0)
         times: dict[int, dict[str, list[float]]] = {t: {"train": [], "infer": []}
                                                     for t in threads}
+        flops = _step_flops(T, model, x, y, cfg, inp)
         for _ in range(args.repeats):
             for t in threads:
                 torch.set_num_threads(t)
@@ -73,6 +81,7 @@ def main() -> None:
                     model.fmap(fx, fy, x, y)
                     feature_point_map(fx, fy)
                 times[t]["infer"].append(time.perf_counter() - s)
+        peaks = {t: _matmul_peak(t) for t in threads}
         for t in threads:
             tr = statistics.median(times[t]["train"])
             rows.append({"input": inp, "threads": t, "n_vertices": [x.ops.n_vertices,
@@ -80,15 +89,75 @@ def main() -> None:
                          "train_s_per_pair": round(tr, 3),
                          "infer_s_per_pair": round(statistics.median(times[t]["infer"]), 3),
                          "ratio_to_target": round(tr / TARGET_S, 2),
-                         "prepare_s_2_shapes": round(prep, 1)})
+                         "prepare_s_2_shapes": round(prep, 1),
+                         "step_gflop_counted": round(flops / 1e9, 1),
+                         "matmul_peak_gflops": round(peaks[t], 1),
+                         "floor_s_at_peak": round(flops / 1e9 / peaks[t], 3),
+                         "achieved_gflops": round(flops / 1e9 / tr, 1)})
             print(json.dumps(rows[-1]), flush=True)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"peak_rss_mb": round(rss)}))
-    print("\n| input | threads | train s/pair | × target 0.3 s | inference s/pair |")
-    print("|---|---|---|---|---|")
+    print("\n| input | threads | train s/pair | × target 0.3 s | inference s/pair | step GFLOP "
+          "(counted) | matmul peak GFLOP/s | floor s at peak | achieved GFLOP/s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['input']} | {r['threads']} | {r['train_s_per_pair']:.2f} | "
-              f"{r['ratio_to_target']:.1f} | {r['infer_s_per_pair']:.2f} |")
+              f"{r['ratio_to_target']:.1f} | {r['infer_s_per_pair']:.2f} | "
+              f"{r['step_gflop_counted']:.1f} | {r['matmul_peak_gflops']:.0f} | "
+              f"{r['floor_s_at_peak']:.2f} | {r['achieved_gflops']:.0f} |")
+
+
+class _MatmulFlops(TorchDispatchMode):
+    """Counts the real floating-point operations of every matrix product dispatched inside it:
+    2·m·k·n for a dense product, 2·nnz·n when one factor is sparse (torch's own
+    ``FlopCounterMode`` counts a sparse factor as dense, 25× too much for DiffusionNet's
+    gradient operators), ×4 for complex dtypes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.flops = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        aten = torch.ops.aten
+        if func in (aten.mm.default, aten.addmm.default, aten.bmm.default):
+            a, b = args[-2], args[-1]
+            work = 1
+            if a.layout != torch.strided:
+                work = a._nnz() * b.shape[-1]
+            elif b.layout != torch.strided:
+                work = b._nnz() * a.shape[-2]
+            else:
+                work = a.shape[-2] * a.shape[-1] * b.shape[-1] * (a.shape[0] if a.dim() == 3
+                                                                  else 1)
+            self.flops += 2 * work * (4 if a.is_complex() else 1)
+        return out
+
+
+def _step_flops(T, model, x, y, cfg, inp) -> float:
+    """Real floating-point operations of the matrix products of one training step (forward
+    and backward); elementwise work is not counted, so the figure is a lower bound."""
+    model.train()
+    counter = _MatmulFlops()
+    with counter:
+        loss, _ = T.pair_loss(model, x, y, cfg["train"], gen=torch.Generator().manual_seed(0),
+                              rotate=inp == "xyz")
+        loss.backward()
+    model.zero_grad(set_to_none=True)
+    return float(counter.flops)
+
+
+def _matmul_peak(threads: int, n: int = 2000, tries: int = 3) -> float:
+    """Best of ``tries`` float32 n × n products at ``threads`` threads, GFLOP/s."""
+    torch.set_num_threads(threads)
+    a = torch.randn(n, n)
+    a @ a  # warm-up
+    best = float("inf")
+    for _ in range(tries):
+        s = time.perf_counter()
+        a @ a
+        best = min(best, time.perf_counter() - s)
+    return 2 * n**3 / best / 1e9
 
 
 if __name__ == "__main__":
