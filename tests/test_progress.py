@@ -48,11 +48,40 @@ def test_a_large_mesh_gets_its_estimate_as_a_warning(monkeypatch, caplog):
         warn[0].getMessage()
 
 
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_serial_collection_reports_each_operator(tmp_path, caplog, jobs):
+    """The CLI's describe/precompute path (``client="serial"``) with one process said nothing
+    between the estimate and the cache entry: one step line per operator either way, and the
+    estimate says on how many workers it counts."""
+    import trimesh
+
+    from torch_awft.geometry.config import PrecomputeConfig
+    from torch_awft.parallel.collection import precompute_collection
+
+    path = tmp_path / "sphere.ply"
+    trimesh.Trimesh(*_sphere(), process=False).export(path)
+    caplog.set_level(logging.INFO, logger="torch_awft.progress")
+    config = PrecomputeConfig(alphas=(100.0,), thetas_deg=(0.0, 90.0), k=8)
+    report = precompute_collection([str(path)], tmp_path / "cache", config, client="serial",
+                                   manifest=False, jobs=jobs)
+    assert [r.status for r in report.records] == ["done"]
+    assert [r.getMessage().split(": ")[-1].split(",")[0] for r in _steps(caplog)] == [
+        "1 of 3 operators", "2 of 3 operators", "3 of 3 operators"]
+    on = "one core" if jobs == 1 else "2 workers"
+    assert f"cache miss: computing 3 operators x K=8 (N=162; roughly 1 s, 1 MB on {on})" \
+        in caplog.text
+
+
 def test_estimate_grows_with_the_mesh():
     s1, b1 = _progress.estimate_precompute(6890, 9, 200)
     s2, b2 = _progress.estimate_precompute(200_000, 9, 200)
     assert 5 < s1 < 120 and s2 > 20 * s1 and 1e9 < b2 < 1e10
     assert _progress.format_estimate(3600, 2.3e9) == "roughly 60 min, 2.3 GB"
+    # two workers: nine operators in five rounds, two working sets at once
+    s3, b3 = _progress.estimate_precompute(200_000, 9, 200, workers=2)
+    assert s3 == s2 * 5 / 9 and b2 < b3 < 2 * b2
+    assert _progress.estimate_precompute(200_000, 9, 200, workers=50) == \
+        _progress.estimate_precompute(200_000, 9, 200, workers=9)
     assert _progress.format_estimate(0.2, 1e5) == "roughly 1 s, 1 MB"
 
 

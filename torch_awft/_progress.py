@@ -57,23 +57,27 @@ def phase(message: str, *args: Any) -> None:
     log.info(message, *args)
 
 
-def estimate_precompute(n_vertices: int, n_operators: int, k: int) -> tuple[float, float]:
-    """Rough ``(seconds, bytes)`` of a precompute on one core, for the warning before a large
-    mesh starts.
+def estimate_precompute(n_vertices: int, n_operators: int, k: int,
+                        workers: int = 1) -> tuple[float, float]:
+    """Rough ``(seconds, bytes)`` of a precompute, for the warning before a large mesh
+    starts; ``workers`` operators are solved at a time (one core each).
 
-    Memory: the solver's working set for one operator, i.e. the LU factors of its
+    Memory: the solver's working set for each operator in flight, i.e. the LU factors of its
     shift-invert (~130 nonzeros of L + U per vertex at 200k vertices, 81 at 110k, 12 bytes
     each) and the Krylov block (N × (4K + 136) float64), plus all operators' eigenvectors
-    (N × K × O × 8 bytes): 4.7 GB for N = 199,970, K = 200, 9 operators, where the process
-    peaked at 5.0 GB (benchmarks/RESULTS.md, #16 item 4).
+    (N × K × O × 8 bytes): 4.7 GB for N = 199,970, K = 200, 9 operators on one worker, where
+    the process peaked at 5.0 GB; 6.5 GB on two workers, where the process tree peaked at
+    6.2 GB (benchmarks/RESULTS.md, #16 item 4).
     Time: ~2e-6 s per vertex, eigenpair and operator for the default solver on one core of
     this project's machine (FAUST, N = 6890, K = 200, 9 operators: 15.8 s of eigen-solves,
     i.e. 1.3e-6, with a margin for the super-linear growth on large meshes; the whole 200k
-    describe, 468 CPU-s, is 1.3e-6).
+    describe, 468 CPU-s, is 1.3e-6), times the operators one worker solves in turn.
     """
+    in_flight = max(1, min(int(workers), n_operators))
+    rounds = -(-n_operators // in_flight)
     per_op = n_vertices * (130 * 12 + (4 * k + 136) * 8)
-    total = per_op + n_vertices * k * n_operators * 8
-    seconds = 2e-6 * n_vertices * k * n_operators
+    total = per_op * in_flight + n_vertices * k * n_operators * 8
+    seconds = 2e-6 * n_vertices * k * rounds
     return seconds, float(total)
 
 

@@ -92,13 +92,14 @@ def is_large(n_vertices: int) -> bool:
 
 
 def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k: int,
-                        why: str) -> None:
+                        why: str, workers: int = 1) -> None:
     """Say that bases are being computed (``why``: "cache miss", "no cache") with a rough
-    time and memory estimate; a WARNING for meshes of :data:`LARGE_MESH` vertices or more,
-    else INFO on ``torch_awft.progress``."""
-    estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k))
-    args = (source, why, n_operators, k, n_vertices, estimate)
-    msg = "%s: %s: computing %d operators x K=%d (N=%d; %s)"
+    time and memory estimate for ``workers`` operators at a time; a WARNING for meshes of
+    :data:`LARGE_MESH` vertices or more, else INFO on ``torch_awft.progress``."""
+    estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k, workers))
+    on = "one core" if workers <= 1 else f"{min(workers, n_operators)} workers"
+    args = (source, why, n_operators, k, n_vertices, estimate, on)
+    msg = "%s: %s: computing %d operators x K=%d (N=%d; %s on %s)"
     if is_large(n_vertices):
         log.warning(msg, *args)
     else:
@@ -253,7 +254,7 @@ def precompute(
             hit.meta["mesh_key"] = identity  # entries written before the key existed
             return hit
     announce_precompute(m.source, m.n_vertices, len(configs), k,
-                        "cache miss" if cache is not None else "no cache")
+                        "cache miss" if cache is not None else "no cache", jobs)
 
     large = is_large(m.n_vertices)  # stages of minutes: say when each starts
     t0 = time.perf_counter()

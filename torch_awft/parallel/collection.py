@@ -59,6 +59,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from torch_awft._progress import steps
 from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig
 from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
@@ -134,8 +135,9 @@ def _token(*parts: Any) -> str:
 # --------------------------------------------------------------------------- tasks
 
 
-def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
-    """Task: load + validate, key, cache check, mass and stiffness matrices of one shape.
+def _prepare(item: str | Mesh, settings: _Settings, workers: int = 1) -> dict[str, Any]:
+    """Task: load + validate, key, cache check, mass and stiffness matrices of one shape
+    (``workers``: how many of its operators will be solved at a time, for the estimate).
 
     Returns a dict with ``status`` ``"todo"`` (then also ``mass (N,) float64`` and
     ``stiffness``: O sparse (N, N) csr), ``"cached"`` or ``"failed"`` (with ``error``).
@@ -159,7 +161,7 @@ def _prepare(item: str | Mesh, settings: _Settings) -> dict[str, Any]:
                 out["status"] = "cached"
             else:
                 announce_precompute(mesh.source, mesh.n_vertices, len(settings.configs),
-                                    settings.k, "cache miss")
+                                    settings.k, "cache miss", workers)
                 out["mass"] = lumped_mass(mesh.vertices, mesh.faces_oriented)
                 out["stiffness"] = stiffness_matrices(mesh, settings.configs, settings.frames,
                                                       settings.smoothing)
@@ -422,12 +424,14 @@ def _run_serial(todo, settings: _Settings, finish, jobs: int = 1) -> None:
     computed: dict[str, str] = {}  # cache key -> the shape of this run that computed it
     for name, payload, stat in todo:
         t0 = time.perf_counter()
-        prepared = _prepare(payload, settings)
+        prepared = _prepare(payload, settings, jobs)
         summary = _summary(prepared)
         result = None
         if summary["status"] == "todo":
+            desc = f"{prepared.get('source', '<mesh>')}: eigen-solves"  # as eigenpairs_many
             pairs = (_eigen_jobs(prepared, settings, jobs) if jobs > 1 else
-                     [_eigen(prepared, o, settings) for o in range(len(settings.configs))])
+                     [_eigen(prepared, o, settings) for o in
+                      steps(range(len(settings.configs)), desc=desc, unit="operator")])
             del prepared
             result = _assemble(summary, settings, *pairs)
         record = _record(name, stat, summary, result, time.perf_counter() - t0)
