@@ -207,6 +207,27 @@ def test_sampled_zoomout_matches_the_full_one(human_poses):
         fmaps.FmapSettings(zoomout_samples=0)
 
 
+def test_zoomout_on_a_large_mesh_reports_each_iteration(human_poses, monkeypatch, caplog):
+    """On 1e5 vertices ZoomOut runs for minutes: one step line per iteration and a line
+    before the final all-vertex map; silent below the large-mesh size."""
+    import logging
+
+    from torch_awft.geometry import precompute as P
+
+    y, sx, sy, c = human_poses
+    caplog.set_level(logging.INFO, logger="torch_awft.progress")
+    fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=c.shape[0] + 4, step=2)
+    assert not caplog.records
+    monkeypatch.setattr(P, "LARGE_MESH", len(sx.mass))
+    k0 = c.shape[0]
+    fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=k0 + 4, step=2)
+    lines = [r.getMessage() for r in caplog.records]
+    assert [m.split(",")[0] for m in lines[:2]] == [
+        f"ZoomOut {k0} -> {k0 + 4}: {i} of 2 iterations" for i in (1, 2)]
+    assert lines[2] == f"ZoomOut: the point map of all {len(sx.mass)} target vertices among " \
+        f"{len(sy.mass)}" and len(lines) == 3
+
+
 def test_mirror_image_awft_orients_where_hks_wks_cannot(mirrored_human):
     from torch_awft.eval.geodesics import GeodesicSolver
 

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from torch_awft._progress import phase, steps
+from torch_awft.geometry.precompute import is_large
 from torch_awft.spectral._arrays import f64
 from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 
@@ -102,7 +104,10 @@ def zoomout(
         pts, weights = pt[idx], mass[idx]
     history = []
     n_iter = (k_final - k1) // step
-    for _ in range(n_iter):
+    large = is_large(max(ps.shape[0], pt.shape[0]))  # minutes on 1e5 vertices: say each step
+    iterations = (steps(range(n_iter), desc=f"ZoomOut {k1} -> {k_final}", unit="iteration")
+                  if large else range(n_iter))
+    for _ in iterations:
         p2p = point_map(cm, ps, pts, adjoint=adjoint, dtype=dtype)
         history.append(p2p)
         k1, k2 = k1 + step, k2 + step
@@ -110,6 +115,9 @@ def zoomout(
             cm = fmap_from_point_map(p2p, ps[:, :k1], pt[:, :k2], mass)
         else:
             cm = _weighted_fit(pts[:, :k2], ps[p2p, :k1], weights)
+    if large:
+        phase("ZoomOut: the point map of all %d target vertices among %d", pt.shape[0],
+              ps.shape[0])
     p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
     history.append(p2p)
     if return_history:
