@@ -18,9 +18,11 @@ resident set size every 20 ms and records its peak within each sub-stage:
 ``describe``    ``paper-awft`` (K = 200; a K = 100 copy of the preset for K = 100) from the
                 cache: load (cache entry), functions (input functions), transform (AWFT layer).
 ``cold``        the same descriptor without a cache (precompute + describe in one call).
-``match``       :class:`torch_awft.apps.match.Matcher` ``awft`` + ``fmap+zoomout`` (k 30 → 100)
-                of ``_090`` to ``_091`` from the cache (paper-awft, K = 200): describe two
-                (both shapes), fmap+zoomout (the map).
+``match``       :class:`torch_awft.apps.match.Matcher` ``awft`` + ``fmap+zoomout`` (k 30 → 100;
+                ZoomOut on 5000 samples from 50k vertices) of ``_090`` to ``_091``, and of the
+                teddy to its shuffled, rotated twin, from the cache (paper-awft, K = 200):
+                describe two (both shapes), fmap+zoomout (the map); the exact-vertex
+                fraction and the mean Euclidean error ×100 / √area against the known truth.
 
 Each sub-stage records wall seconds, CPU seconds (``time.process_time``: one thread, so about
 the wall time on an idle core — on a loaded machine the only meaningful time) and peak RSS;
@@ -90,6 +92,33 @@ def build(work: Path) -> None:
             trimesh.Trimesh(v, f, process=False).export(mesh_path(work, name))
             print(json.dumps({"mesh": name, "n_vertices": int(v.shape[0]),
                               "n_faces": int(f.shape[0])}), flush=True)
+            if base == "teddy":  # from the file as written (float32 coordinates)
+                source = load_mesh(mesh_path(work, name))
+                _write_twin(work, name, source.vertices, source.faces)
+
+
+def _write_twin(work: Path, name: str, v: np.ndarray, f: np.ndarray) -> None:
+    """``NAME_twin``: the same surface with its vertices shuffled (seeded), rotated and moved,
+    the teddy's match target; ``NAME_twin.truth.npy`` holds each source vertex's twin."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    perm = np.random.default_rng(20261225).permutation(v.shape[0])  # twin vertex j = perm[j]
+    truth = np.argsort(perm)
+    rot = Rotation.random(random_state=7).as_matrix()
+    twin = v[perm] @ rot.T + np.array([0.3, -0.2, 0.1])
+    trimesh.Trimesh(twin, truth[f], process=False).export(mesh_path(work, f"{name}_twin"))
+    np.save(work / "meshes" / f"{name}_twin.truth.npy", truth)
+    print(json.dumps({"mesh": f"{name}_twin", "n_vertices": int(v.shape[0]),
+                      "of": name}), flush=True)
+
+
+def match_target(work: Path, name: str) -> tuple[str, np.ndarray | None]:
+    """The match stage's target of ``name`` and the true map (None: the identity):
+    ``faust<L>_091`` for ``faust<L>_090`` (same connectivity), the twin for the teddy."""
+    if "_090" in name:
+        return name.replace("_090", "_091"), None
+    return f"{name}_twin", np.load(work / "meshes" / f"{name}_twin.truth.npy")
 
 
 # ------------------------------------------------------------------------------------------
@@ -238,19 +267,34 @@ def stage_cold(meter: Meter, path: Path, k: int, work: Path) -> dict:
 
 
 def stage_match(meter: Meter, path: Path, k: int, work: Path) -> dict:
+    """From meshes of ``LARGE_MESH`` vertices ZoomOut iterates on 5000 samples (``match
+    --zoomout-samples 5000``); every-vertex ZoomOut is O(N²) per iteration."""
     from torch_awft.apps.match import Matcher
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.geometry.precompute import is_large
+    from torch_awft.spectral.fmaps import FmapSettings
 
     if k != 200:
         raise SystemExit("match uses paper-awft (K = 200)")
-    target = path.with_name(path.name.replace("_090", "_091"))
-    matcher = Matcher("awft", "fmap+zoomout", cache=cache_for(work, k))
+    name, truth = match_target(work, path.stem)
+    target = mesh_path(work, name)
+    source = load_mesh(path)
+    samples = 5000 if is_large(source.n_vertices) else None
+    matcher = Matcher("awft", "fmap+zoomout", cache=cache_for(work, k),
+                      fmap_settings=FmapSettings(zoomout_samples=samples))
     with meter.part("total"):
         with meter.part("describe two"):  # load, bases from the cache, descriptors
             for shape in (path, target):
                 matcher.mesh(str(shape))
         with meter.part("fmap+zoomout"):  # the map of the pair (shapes served from memory)
             c = matcher(str(path), str(target))
-    return {"n_vertices": c.n_source}
+    truth = np.arange(source.n_vertices) if truth is None else truth
+    v = source.vertices  # the error on the source: where its twin vertex sits on it
+    back = np.argsort(truth)  # target vertex -> source vertex
+    err = np.linalg.norm(v[back[c.map]] - v, axis=1) / np.sqrt(source.area)
+    return {"n_vertices": c.n_source, "target": name, "zoomout_samples": samples,
+            "exact_fraction": round(float(np.mean(c.map == truth)), 4),
+            "mean_error_x100": round(100 * float(err.mean()), 3)}
 
 
 STAGES = {"precompute": stage_precompute, "describe": stage_describe, "cold": stage_cold,
@@ -285,9 +329,25 @@ def run(work: Path, meshes: list[str], ks: list[int], stages: list[str]) -> None
             for stage in stages:
                 if stage == "match" and k != 200:
                     continue
-                if stage == "match":  # the target's bases (a precompute of its own, not reported)
-                    _spawn("precompute", mesh.replace("_090", "_091"), k, work, None)
+                target = match_target(work, mesh)[0]
+                if stage == "match" and not _cached(work, target, k):
+                    _spawn("precompute", target, k, work, None)  # its bases, not reported
                 _spawn(stage, mesh, k, work, results)
+
+
+def _cached(work: Path, name: str, k: int) -> bool:
+    """Whether the bases of mesh ``name`` at ``k`` are in the benchmark's cache."""
+    from torch_awft.geometry.cache import cache_key
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.geometry.precompute import key_params, operator_configs
+    from torch_awft.nn.descriptors import preset_config
+
+    cfg = preset_config(preset_for(k))
+    m = load_mesh(mesh_path(work, name))
+    params = key_params(operator_configs(cfg.alphas, cfg.thetas, cfg.include_isotropic),
+                        cfg.frames, cfg.smoothing, cfg.sigma)
+    return cache_for(work, k).load(cache_key(m.vertices, m.faces, params), k,
+                                   m.n_vertices) is not None
 
 
 def _spawn(stage: str, mesh: str, k: int, work: Path, results: Path | None) -> None:
