@@ -243,7 +243,7 @@ def _describe(meter: Meter, path: Path, k: int, cache) -> dict:
     from torch_awft.nn.descriptors import preset_config, preset_functions, preset_layer
 
     p = preset_for(k)
-    with meter.part("load"):
+    with meter.part("load" if cache is not None else "load + precompute"):
         m = load_mesh(path)
         bases = precompute(m, config=preset_config(p), cache=cache)
     if cache is not None and "cache_path" not in bases.meta:
