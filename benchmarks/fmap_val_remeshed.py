@@ -21,24 +21,17 @@ manifest gives the floor this puts under every error).
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np
 import torch
 
 
-def _rows_error(y_vertices: np.ndarray, area_y: float, p2p: np.ndarray, vx: np.ndarray,
-                vy: np.ndarray) -> float:
-    """Mean distance on Y between the mapped and the true row vertices, / √area(Y)."""
-    return float(np.linalg.norm(y_vertices[p2p[vx]] - y_vertices[vy], axis=1).mean()
-                 / math.sqrt(area_y))
-
-
 def main() -> None:
     from torch_awft.data import MeshFolder
     from torch_awft.data.faust_r import FaustR
     from torch_awft.nn.fmap_net import feature_point_map, load_fmap_checkpoint, shape_for_mesh
+    from torch_awft.training.fmap_model import rows_error  # the training's validation error
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ckpt", action="append", required=True, metavar="NAME=PATH",
@@ -79,7 +72,7 @@ def main() -> None:
             for x, y in pairs:
                 p2p = feature_point_map(feats[(x.name, x.n_vertices)],
                                         feats[(y.name, y.n_vertices)])
-                e.append(_rows_error(np.asarray(y.mesh.vertices), y.mesh.area,
+                e.append(rows_error(np.asarray(y.mesh.vertices), y.mesh.area,
                                      np.asarray(p2p), x.vts, y.vts))
             errs[name] = 100 * float(np.mean(e))
         print(f"| {label} | {errs['original']:.2f} | {errs['copies']:.2f} | {errs['mixed']:.2f} "

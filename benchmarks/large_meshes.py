@@ -183,7 +183,7 @@ def cache_for(work: Path, k: int):
 
 def stage_precompute(meter: Meter, path: Path, k: int, work: Path) -> dict:
     """The steps of :func:`torch_awft.precompute`, timed one by one (same cache entry)."""
-    from torch_awft.geometry.cache import cache_key, mesh_key
+    from torch_awft.geometry.cache import mesh_key
     from torch_awft.geometry.curvature import principal_curvature
     from torch_awft.geometry.eigen import eigenpairs_many
     from torch_awft.geometry.frames import face_directions, face_frames
@@ -196,7 +196,6 @@ def stage_precompute(meter: Meter, path: Path, k: int, work: Path) -> dict:
     from torch_awft.geometry.precompute import (  # _draining: as precompute frees the pairs
         _draining,
         assemble_bases,
-        key_params,
         operator_configs,
     )
     from torch_awft.nn.descriptors import preset_config
@@ -225,8 +224,7 @@ def stage_precompute(meter: Meter, path: Path, k: int, work: Path) -> dict:
     del stiffness
     t2 = time.perf_counter()
     with meter.part("write"):
-        params = key_params(configs, cfg.frames, cfg.smoothing, cfg.sigma)
-        key = cache_key(m.vertices, m.faces, params)
+        key, params = _bases_key(m, cfg)
         bases = assemble_bases(mass, configs, _draining(pairs), m.source, key, params, k,
                                cfg.eigen_method, t1 - t0, t2 - t1,
                                mesh_key=mesh_key(m.vertices, m.faces))
@@ -335,19 +333,25 @@ def run(work: Path, meshes: list[str], ks: list[int], stages: list[str]) -> None
                 _spawn(stage, mesh, k, work, results)
 
 
-def _cached(work: Path, name: str, k: int) -> bool:
-    """Whether the bases of mesh ``name`` at ``k`` are in the benchmark's cache."""
+def _bases_key(m, cfg) -> tuple[str, dict]:
+    """The cache key of mesh ``m``'s bases under precompute config ``cfg``, and its params."""
     from torch_awft.geometry.cache import cache_key
-    from torch_awft.geometry.mesh import load_mesh
     from torch_awft.geometry.precompute import key_params, operator_configs
-    from torch_awft.nn.descriptors import preset_config
 
-    cfg = preset_config(preset_for(k))
-    m = load_mesh(mesh_path(work, name))
     params = key_params(operator_configs(cfg.alphas, cfg.thetas, cfg.include_isotropic),
                         cfg.frames, cfg.smoothing, cfg.sigma)
-    return cache_for(work, k).load(cache_key(m.vertices, m.faces, params), k,
-                                   m.n_vertices) is not None
+    return cache_key(m.vertices, m.faces, params), params
+
+
+def _cached(work: Path, name: str, k: int) -> bool:
+    """Whether the bases of mesh ``name`` at ``k`` are in the benchmark's cache (the entry's
+    headers only: at 200k the arrays are 1.4 GB)."""
+    from torch_awft.geometry.mesh import load_mesh
+    from torch_awft.nn.descriptors import preset_config
+
+    m = load_mesh(mesh_path(work, name))
+    key, _ = _bases_key(m, preset_config(preset_for(k)))
+    return cache_for(work, k).probe(key, k, m.n_vertices)
 
 
 def _spawn(stage: str, mesh: str, k: int, work: Path, results: Path | None) -> None:

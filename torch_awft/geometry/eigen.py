@@ -461,6 +461,12 @@ def _worker(args):
         return eigenpairs(stiffness, mass, k, **kwargs)
 
 
+def solves_label(source: str) -> str:
+    """The progress label of one shape's eigen-solves (one step per operator), whichever
+    path solves them."""
+    return f"{source}: eigen-solves"
+
+
 def eigenpairs_many(
     stiffnesses: list,
     mass,
@@ -494,7 +500,7 @@ def eigenpairs_many(
     tasks = [(W, mass, k, dict(kwargs, method=method, source=s))
              for W, s in zip(stiffnesses, names, strict=True)]
     jobs = max(1, min(int(jobs), len(tasks)))
-    desc = f"{names[0].split(' [')[0]}: eigen-solves"
+    desc = solves_label(names[0].split(" [")[0])
     if jobs == 1:
         return [eigenpairs(W, m, kk, **kw)
                 for W, m, kk, kw in steps(tasks, desc=desc, unit="operator")]

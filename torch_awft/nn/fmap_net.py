@@ -51,6 +51,7 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
+from torch_awft._validation import validate
 from torch_awft.errors import TorchAWFTError
 from torch_awft.nn._checkpoint import load_weights
 from torch_awft.nn.diffusion_net import DiffusionNet
@@ -285,9 +286,10 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
     """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`); ``feat_x`` /
     ``feat_y`` are the shapes' features when already computed (``model.features``, eval
     mode), so that many pairs share them."""
-    if zoomout_step < 1 or zoomout_to < 1:
-        raise ValueError(f"zoomout_to and zoomout_step must be >= 1, got {zoomout_to} and "
-                         f"{zoomout_step}")
+    from torch_awft.spectral import fmaps
+
+    validate({"zoomout_to": zoomout_to, "zoomout_step": zoomout_step,
+              "zoomout_samples": zoomout_samples}, fmaps.SETTINGS_CONSTRAINTS, "predict_shapes")
     was = model.training
     model.eval()
     try:
@@ -298,8 +300,6 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
     finally:
         model.train(was)
     if zoomout:
-        from torch_awft.spectral import fmaps
-
         k0 = model.k
         kmax = min(x.ops.evecs.shape[1], y.ops.evecs.shape[1])
         k1 = k0 + max(0, (min(zoomout_to, kmax) - k0) // zoomout_step) * zoomout_step

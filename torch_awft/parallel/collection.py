@@ -64,6 +64,7 @@ from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.geometry.bases import OperatorConfig
 from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
 from torch_awft.geometry.config import PrecomputeConfig
+from torch_awft.geometry.eigen import solves_label
 from torch_awft.geometry.mesh import Mesh
 from torch_awft.parallel.cluster import connect, local_client
 from torch_awft.parallel.manifest import (
@@ -428,7 +429,7 @@ def _run_serial(todo, settings: _Settings, finish, jobs: int = 1) -> None:
         summary = _summary(prepared)
         result = None
         if summary["status"] == "todo":
-            desc = f"{prepared.get('source', '<mesh>')}: eigen-solves"  # as eigenpairs_many
+            desc = solves_label(prepared.get("source", "<mesh>"))
             pairs = (_eigen_jobs(prepared, settings, jobs) if jobs > 1 else
                      [_eigen(prepared, o, settings) for o in
                       steps(range(len(settings.configs)), desc=desc, unit="operator")])

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from torch_awft._atomic import atomic_write
-from torch_awft.errors import ConfigError
+from torch_awft.errors import ConfigError, TorchAWFTError
 from torch_awft.nn.descriptor_cache import descriptor_code_hash
 from torch_awft.training.common import resolve_cache
 
@@ -73,7 +73,6 @@ def remeshed_copies(cfg: Mapping[str, Any], dataset: Any,
         The folder does not exist, holds no meshes, or lacks the copy of one of the shapes.
     """
     from torch_awft.data.folder import MeshFolder
-    from torch_awft.errors import TorchAWFTError
 
     root = Path(cfg["train"]["augment_remeshed"]).expanduser()
     try:

@@ -2,7 +2,8 @@
 
 Layer training.  :func:`build_model` makes the :class:`~torch_awft.nn.fmap_net.FmapNet` of a
 config, :func:`pair_loss` is the loss of one ordered training pair (supervised or
-unsupervised, plus the coupling term), :func:`validate` scores the test-time map, and
+unsupervised, plus the coupling term), :func:`validate` scores the test-time map
+(:func:`rows_error` on each pair), and
 :func:`checkpoint_state` is the dictionary that ``last.pt`` / ``best.pt`` hold.
 """
 
@@ -18,7 +19,7 @@ import torch
 from torch_awft.training.common import plain
 from torch_awft.training.fmap_data import model_code_hash
 
-__all__ = ["build_model", "checkpoint_state", "pair_loss", "validate"]
+__all__ = ["build_model", "checkpoint_state", "pair_loss", "rows_error", "validate"]
 
 
 def build_model(cfg: Mapping[str, Any], in_channels: int):
@@ -98,6 +99,18 @@ def pair_loss(model, x: Any, y: Any, tc: Mapping[str, Any], *,
 
 
 @torch.no_grad()
+def rows_error(y_vertices: np.ndarray, y_area: float, p2p: np.ndarray, vts_x: np.ndarray,
+               vts_y: np.ndarray) -> float:
+    """The validation error of one map: the mean Euclidean distance on Y between the mapped
+    and the true vertices of the corresponding rows, divided by √area(Y).
+
+    ``y_vertices (N_y, 3)``, ``p2p (N_x,)`` int (vertex of Y for each vertex of X), ``vts_x``
+    and ``vts_y (R,)`` int: the vertices of the R corresponding rows on X and on Y.
+    """
+    d = np.linalg.norm(y_vertices[p2p[vts_x]] - y_vertices[vts_y], axis=1)
+    return float(d.mean() / math.sqrt(y_area))
+
+
 def validate(model, shapes: Mapping[int, Any], pairs: Sequence[tuple[int, int]]):
     """Test-time map (nearest features) error: mean Euclidean distance / √area on the vts
     rows, and ‖C_xy − C_gt‖²."""
@@ -111,9 +124,7 @@ def validate(model, shapes: Mapping[int, Any], pairs: Sequence[tuple[int, int]])
         x, y = shapes[i], shapes[j]
         c_xy = model.fmap(feats[i], feats[j], x, y)
         p2p = feature_point_map(feats[i], feats[j])
-        vx, vy = x.vts.numpy(), y.vts.numpy()
-        e = np.linalg.norm(y.vertices[p2p[vx]] - y.vertices[vy], axis=1) / math.sqrt(y.area)
-        errs.append(float(e.mean()))
+        errs.append(rows_error(y.vertices, y.area, p2p, x.vts.numpy(), y.vts.numpy()))
         ferrs.append(float((c_xy - _gt_fmap(x, y, model.k).to(c_xy)).square().sum()))
     model.train(was)
     return {"err": float(np.mean(errs)), "fmap_err": float(np.mean(ferrs)),
