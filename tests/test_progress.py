@@ -83,6 +83,9 @@ def test_estimate_grows_with_the_mesh():
     assert _progress.estimate_precompute(200_000, 9, 200, workers=50) == \
         _progress.estimate_precompute(200_000, 9, 200, workers=9)
     assert _progress.format_estimate(0.2, 1e5) == "roughly 1 s, 1 MB"
+    # the workers the estimate and the announcement count: never more than the operators
+    assert [_progress.operators_in_flight(w, 9) for w in (0, 1, 2, 50)] == [1, 1, 2, 9]
+    assert _progress.operators_in_flight(4, 1) == 1
 
 
 def test_steps_draw_bars_only_inside_progress_bars(caplog):

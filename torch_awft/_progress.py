@@ -57,6 +57,11 @@ def phase(message: str, *args: Any) -> None:
     log.info(message, *args)
 
 
+def operators_in_flight(workers: int, n_operators: int) -> int:
+    """How many of ``n_operators`` eigen-solves run at once on ``workers`` processes (≥ 1)."""
+    return max(1, min(int(workers), n_operators))
+
+
 def estimate_precompute(n_vertices: int, n_operators: int, k: int,
                         workers: int = 1) -> tuple[float, float]:
     """Rough ``(seconds, bytes)`` of a precompute, for the warning before a large mesh
@@ -73,7 +78,7 @@ def estimate_precompute(n_vertices: int, n_operators: int, k: int,
     i.e. 1.3e-6, with a margin for the super-linear growth on large meshes; the whole 200k
     describe, 468 CPU-s, is 1.3e-6), times the operators one worker solves in turn.
     """
-    in_flight = max(1, min(int(workers), n_operators))
+    in_flight = operators_in_flight(workers, n_operators)
     rounds = -(-n_operators // in_flight)
     per_op = n_vertices * (130 * 12 + (4 * k + 136) * 8)
     total = per_op * in_flight + n_vertices * k * n_operators * 8

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from torch_awft._progress import estimate_precompute, format_estimate, phase
+from torch_awft._progress import estimate_precompute, format_estimate, operators_in_flight, phase
 from torch_awft._validation import Interval, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
@@ -97,7 +97,8 @@ def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k
     time and memory estimate for ``workers`` operators at a time; a WARNING for meshes of
     :data:`LARGE_MESH` vertices or more, else INFO on ``torch_awft.progress``."""
     estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k, workers))
-    on = "one core" if workers <= 1 else f"{min(workers, n_operators)} workers"
+    in_flight = operators_in_flight(workers, n_operators)
+    on = "one core" if in_flight == 1 else f"{in_flight} workers"
     args = (source, why, n_operators, k, n_vertices, estimate, on)
     msg = "%s: %s: computing %d operators x K=%d (N=%d; %s on %s)"
     if is_large(n_vertices):
