@@ -373,3 +373,48 @@ def T_format() -> int:
     from torch_awft.nn.fmap_net import CHECKPOINT_FORMAT
 
     return CHECKPOINT_FORMAT
+
+
+def test_validation_keeps_no_autograd_graph():
+    """``validate`` only scores maps: the features of every validation shape are computed
+    without gradients (a graph kept for each shape is memory and time for nothing), and the
+    model's training flag comes back as it was."""
+    from types import SimpleNamespace
+
+    from torch_awft.training.fmap_model import rows_error, validate
+
+    n, k = 6, 2
+    weight = torch.nn.Parameter(torch.ones((), dtype=torch.float64))
+    grad_enabled = []
+
+    class Stub:
+        training = True
+
+        def __init__(self):
+            self.k = k
+
+        def eval(self):
+            self.training = False
+
+        def train(self, mode=True):
+            self.training = mode
+
+        def features(self, shape):
+            grad_enabled.append(torch.is_grad_enabled())
+            return weight * shape.coords
+
+        def fmap(self, fx, fy, x, y):
+            return weight * torch.eye(k, dtype=torch.float64)
+
+    evecs, _, mass = _basis(n, k, seed=0)
+    v = np.random.default_rng(0).normal(size=(n, 3))
+
+    def shape(name):
+        return SimpleNamespace(name=name, vertices=v, coords=torch.from_numpy(v), area=4.0,
+                               vts=torch.arange(n), ops=SimpleNamespace(evecs=evecs, mass=mass))
+
+    model = Stub()
+    out = validate(model, {0: shape("a"), 1: shape("b")}, [(0, 1)])
+    assert grad_enabled == [False, False] and model.training
+    # identical shapes: the nearest feature of each vertex is itself, the error is zero
+    assert out["err"] == rows_error(v, 4.0, np.arange(n), np.arange(n), np.arange(n)) == 0.0

@@ -98,7 +98,6 @@ def pair_loss(model, x: Any, y: Any, tc: Mapping[str, Any], *,
     return loss, parts
 
 
-@torch.no_grad()
 def rows_error(y_vertices: np.ndarray, y_area: float, p2p: np.ndarray, vts_x: np.ndarray,
                vts_y: np.ndarray) -> float:
     """The validation error of one map: the mean Euclidean distance on Y between the mapped
@@ -111,6 +110,7 @@ def rows_error(y_vertices: np.ndarray, y_area: float, p2p: np.ndarray, vts_x: np
     return float(d.mean() / math.sqrt(y_area))
 
 
+@torch.no_grad()
 def validate(model, shapes: Mapping[int, Any], pairs: Sequence[tuple[int, int]]):
     """Test-time map (nearest features) error: mean Euclidean distance / √area on the vts
     rows, and ‖C_xy − C_gt‖²."""
