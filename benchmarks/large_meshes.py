@@ -267,9 +267,9 @@ def stage_cold(meter: Meter, path: Path, k: int, work: Path) -> dict:
 def stage_match(meter: Meter, path: Path, k: int, work: Path) -> dict:
     """From meshes of ``LARGE_MESH`` vertices ZoomOut iterates on 5000 samples (``match
     --zoomout-samples 5000``); every-vertex ZoomOut is O(N²) per iteration."""
+    from torch_awft._progress import is_large
     from torch_awft.apps.match import Matcher
     from torch_awft.geometry.mesh import load_mesh
-    from torch_awft.geometry.precompute import is_large
     from torch_awft.spectral.fmaps import FmapSettings
 
     if k != 200:

@@ -40,7 +40,7 @@ def test_precompute_announces_a_cache_miss_and_reports_each_operator(tmp_path, c
 
 
 def test_a_large_mesh_gets_its_estimate_as_a_warning(monkeypatch, caplog):
-    monkeypatch.setattr(P, "LARGE_MESH", 100)
+    monkeypatch.setattr(_progress, "LARGE_MESH", 100)
     caplog.set_level(logging.WARNING)
     P.precompute(_sphere(), alphas=[], thetas=[], k=8)
     warn = [r for r in caplog.records if r.levelno == logging.WARNING]
@@ -179,7 +179,7 @@ def test_a_large_mesh_announces_each_long_stage(monkeypatch, tmp_path, caplog):
     from torch_awft.geometry.mesh import load_mesh
     from torch_awft.nn.descriptors import DescriptorPreset, compute_descriptor
 
-    monkeypatch.setattr(P, "LARGE_MESH", 100)
+    monkeypatch.setattr(_progress, "LARGE_MESH", 100)
     caplog.set_level(logging.INFO, logger="torch_awft.progress")
     preset = DescriptorPreset("tiny", slots=((0.0, 0.0), (100.0, 0.0)),
                               functions=("Constant", "ShapeIndex"), taus=(0.01,), k=8)
@@ -194,6 +194,6 @@ def test_a_large_mesh_announces_each_long_stage(monkeypatch, tmp_path, caplog):
             for e in expected] == sorted(range(len(expected)))  # all there, in this order
     assert len(_steps(caplog)) == 2  # and one line per eigen-solve
     caplog.clear()
-    monkeypatch.setattr(P, "LARGE_MESH", 10_000)
+    monkeypatch.setattr(_progress, "LARGE_MESH", 10_000)
     compute_descriptor(load_mesh(*_sphere()), preset, cache=tmp_path / "small")
     assert "eigen-solves, K=8" not in caplog.text and "transform" not in caplog.text

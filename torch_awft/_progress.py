@@ -15,12 +15,25 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
-__all__ = ["estimate_precompute", "format_estimate", "log", "phase", "progress_bars", "steps"]
+__all__ = ["LARGE_MESH", "estimate_precompute", "format_estimate", "is_large", "log", "phase",
+           "progress_bars", "steps"]
 
 log = logging.getLogger("torch_awft.progress")
 T = TypeVar("T")
 
 _bar_factory: Callable[..., Any] | None = None
+
+#: Meshes from this many vertices get their estimated time and memory as a WARNING and each
+#: long stage announced (precompute, describe, ZoomOut): a 200k-vertex mesh otherwise runs for
+#: minutes in its first eigen-solve without a word.
+LARGE_MESH = 50_000
+
+
+def is_large(n_vertices: int) -> bool:
+    """Whether a mesh is large enough (:data:`LARGE_MESH`) for its long stages (curvature and
+    operators, eigen-solves, cache entry; input functions and transform; ZoomOut steps) to be
+    announced."""
+    return n_vertices >= LARGE_MESH
 
 
 @contextlib.contextmanager

@@ -212,13 +212,13 @@ def test_zoomout_on_a_large_mesh_reports_each_iteration(human_poses, monkeypatch
     before the final all-vertex map; silent below the large-mesh size."""
     import logging
 
-    from torch_awft.geometry import precompute as P
+    from torch_awft import _progress
 
     y, sx, sy, c = human_poses
     caplog.set_level(logging.INFO, logger="torch_awft.progress")
     fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=c.shape[0] + 4, step=2)
     assert not caplog.records
-    monkeypatch.setattr(P, "LARGE_MESH", len(sx.mass))
+    monkeypatch.setattr(_progress, "LARGE_MESH", len(sx.mass))
     k0 = c.shape[0]
     fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=k0 + 4, step=2)
     lines = [r.getMessage() for r in caplog.records]

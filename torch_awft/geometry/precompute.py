@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from torch_awft._progress import estimate_precompute, format_estimate, operators_in_flight, phase
+from torch_awft._progress import (
+    estimate_precompute,
+    format_estimate,
+    is_large,
+    operators_in_flight,
+    phase,
+)
 from torch_awft._validation import Interval, register, validate
 from torch_awft.geometry.bases import OperatorConfig, SpectralBases, canonical_config
 from torch_awft.geometry.cache import BasesCache, cache_key, mesh_key
@@ -80,22 +86,12 @@ def key_params(
     }
 
 
-#: Meshes from this many vertices get their estimated time and memory as a WARNING (a
-#: 200k-vertex mesh otherwise runs for minutes in its first eigen-solve without a word).
-LARGE_MESH = 50_000
-
-
-def is_large(n_vertices: int) -> bool:
-    """Whether a mesh is large enough (:data:`LARGE_MESH`) for its long stages (curvature and
-    operators, eigen-solves, cache entry; input functions and transform) to be announced."""
-    return n_vertices >= LARGE_MESH
-
-
 def announce_precompute(source: str | None, n_vertices: int, n_operators: int, k: int,
                         why: str, workers: int = 1) -> None:
     """Say that bases are being computed (``why``: "cache miss", "no cache") with a rough
     time and memory estimate for ``workers`` operators at a time; a WARNING for meshes of
-    :data:`LARGE_MESH` vertices or more, else INFO on ``torch_awft.progress``."""
+    :data:`~torch_awft._progress.LARGE_MESH` vertices or more, else INFO on
+    ``torch_awft.progress``."""
     estimate = format_estimate(*estimate_precompute(n_vertices, n_operators, k, workers))
     in_flight = operators_in_flight(workers, n_operators)
     on = "one core" if in_flight == 1 else f"{in_flight} workers"

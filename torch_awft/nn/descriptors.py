@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torch_awft._progress import phase
+from torch_awft._progress import is_large, phase
 from torch_awft.errors import ConfigError
 from torch_awft.geometry import functions as fn
 from torch_awft.geometry.bases import SpectralBases, canonical_config, operator_label
@@ -58,7 +58,7 @@ from torch_awft.geometry.config import PrecomputeConfig
 from torch_awft.geometry.curvature import principal_curvature
 from torch_awft.geometry.laplacian import lumped_mass
 from torch_awft.geometry.mesh import Mesh
-from torch_awft.geometry.precompute import is_large, precompute
+from torch_awft.geometry.precompute import precompute
 from torch_awft.nn.layer import AWFTLayer
 from torch_awft.nn.transform import channel_labels, normalize_channels
 

@@ -13,8 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from torch_awft._progress import phase, steps
-from torch_awft.geometry.precompute import is_large
+from torch_awft._progress import is_large, phase, steps
 from torch_awft.spectral._arrays import f64
 from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
 
