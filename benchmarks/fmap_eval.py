@@ -9,7 +9,10 @@ run as parallel processes, optionally each unordered pair once (``--unordered``:
 i < j, or i > j with ``--reverse``), optionally without the ZoomOut rows
 (``--no-zoomout``); other datasets with ``--dataset faust | synthetic | FOLDER`` (a
 :class:`~torch_awft.data.MeshFolder`, e.g. the output of ``benchmarks/remesh_faust_r.py``) and
-``--protocol all_ordered``; ``summarize`` merges the shards' per-pair records into one table:
+``--protocol all_ordered``; the validation shapes with ``--split train --protocol
+all_ordered --shapes 70-79`` (the ZoomOut size is chosen there: ``--zoomout-to``,
+``--zoomout-step``, default 30→100 in steps of 5); ``summarize`` merges the shards' per-pair
+records into one table:
 mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
 0.10, the fraction of flipped maps (closer to the mirrored ground truth ``.sym.vts``), the
 worst pair, seconds per pair.
@@ -33,9 +36,14 @@ _PCK = (0.025, 0.05, 0.10)
 def run(args: argparse.Namespace) -> None:
     from torch_awft._atomic import atomic_write
     from torch_awft.apps.correspondence import make_dataset, run_evaluation
+    from torch_awft.spectral.fmaps import FmapSettings
 
-    ds = make_dataset(args.dataset, root=args.data_root, split="test", cache=args.cache)
+    ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
     pairs = ds.pairs(args.protocol)
+    if args.shapes:
+        lo, hi = (int(v) for v in args.shapes.split("-"))
+        pairs = [p for p in pairs if lo <= min(p) and max(p) <= hi]
+    settings = FmapSettings(zoomout_to=args.zoomout_to, zoomout_step=args.zoomout_step)
     i, n = (int(v) for v in args.shard.split("/"))
     pairs = [p for p in pairs if (p[1] % n) == i]
     if args.unordered:
@@ -54,8 +62,8 @@ def run(args: argparse.Namespace) -> None:
             continue
         pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt]
         res = run_evaluation(ds, sub, [], out / tag, cache=args.cache, pipeline=pipes,
-                             plots=False, geodesic_cache=args.geodesic_cache,
-                             progress=not args.quiet)
+                              plots=False, geodesic_cache=args.geodesic_cache,
+                             progress=not args.quiet, fmap_settings=settings)
         timing = json.loads((out / tag / "timing.json").read_text())
         secs.update({k: [v, len(sub)] for k, v in timing.get("map_s_per_pair", {}).items()})
         for r in res.records:
@@ -109,6 +117,14 @@ def main() -> None:
                    help="checkpoint file or shipped model name (repeatable)")
     r.add_argument("--dataset", default="faust_r")
     r.add_argument("--protocol", default="80-99")
+    r.add_argument("--split", default="test",
+                   help="dataset split (train: FAUST_r 0-79, whose 70-79 are the validation "
+                        "shapes of configs/train_fmap.yaml)")
+    r.add_argument("--shapes", metavar="LO-HI",
+                   help="only pairs of dataset indices in LO..HI (e.g. --split train "
+                        "--protocol all_ordered --shapes 70-79: the 90 validation pairs)")
+    r.add_argument("--zoomout-to", type=int, default=100, help="final ZoomOut size")
+    r.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
     r.add_argument("--data-root")
     r.add_argument("--cache")
     r.add_argument("--geodesic-cache")
