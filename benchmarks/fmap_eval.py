@@ -43,7 +43,8 @@ def run(args: argparse.Namespace) -> None:
     if args.shapes:
         lo, hi = (int(v) for v in args.shapes.split("-"))
         pairs = [p for p in pairs if lo <= min(p) and max(p) <= hi]
-    settings = FmapSettings(zoomout_to=args.zoomout_to, zoomout_step=args.zoomout_step)
+    settings = FmapSettings(zoomout_to=args.zoomout_to, zoomout_step=args.zoomout_step,
+                            zoomout_start=args.zoomout_start)
     i, n = (int(v) for v in args.shard.split("/"))
     pairs = [p for p in pairs if (p[1] % n) == i]
     if args.unordered:
@@ -125,6 +126,7 @@ def main() -> None:
                         "--protocol all_ordered --shapes 70-79: the 90 validation pairs)")
     r.add_argument("--zoomout-to", type=int, default=100, help="final ZoomOut size")
     r.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
+    r.add_argument("--zoomout-start", type=int, help="ZoomOut start size (default: model k)")
     r.add_argument("--data-root")
     r.add_argument("--cache")
     r.add_argument("--geodesic-cache")

@@ -151,9 +151,9 @@ def test_learned_wiring(monkeypatch, posed, permuted):
         return "model"
 
     def fake_predict(model, mx, my, *, cache=None, zoomout=False, zoomout_to=100,
-                     zoomout_step=5, zoomout_samples=None):
+                     zoomout_step=5, zoomout_samples=None, zoomout_start=None):
         calls["predict"] = (model, mx.n_vertices, my.n_vertices, zoomout)
-        calls["zoomout"] = (zoomout_to, zoomout_step, zoomout_samples)
+        calls["zoomout"] = (zoomout_to, zoomout_step, zoomout_samples, zoomout_start)
         return inv.copy(), np.eye(5)
 
     monkeypatch.setattr(fmap_net, "load_fmap_checkpoint", fake_load)
@@ -161,12 +161,13 @@ def test_learned_wiring(monkeypatch, posed, permuted):
     c = match(posed, m2, "learned:faust_r", "fmap+zoomout")
     np.testing.assert_array_equal(c.map, inv)
     assert calls == {"load": "faust_r", "predict": ("model", 602, 602, True),
-                     "zoomout": (100, 5, None)}
+                     "zoomout": (100, 5, None, None)}
     assert c.fmap is None and c.extras["C_xy"].shape == (5, 5)
     # the user's ZoomOut settings reach the network's refinement
     match(posed, m2, "learned:faust_r", "fmap+zoomout",
-          fmap_settings=FmapSettings(zoomout_to=60, zoomout_step=3, zoomout_samples=400))
-    assert calls["zoomout"] == (60, 3, 400)
+          fmap_settings=FmapSettings(zoomout_to=60, zoomout_step=3, zoomout_samples=400,
+                                     zoomout_start=50))
+    assert calls["zoomout"] == (60, 3, 400, 50)
     c = match(posed, m2, "learned-fmap:x.pt", "fmap")
     assert calls["load"] == "x.pt" and calls["predict"][3] is False
     monkeypatch.setattr(fmap_net, "predict_map", lambda *a, **k: (inv[:10], None))

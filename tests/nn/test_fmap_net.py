@@ -244,6 +244,27 @@ def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cach
                          zoomout_step=3, zoomout_samples=200)
     assert cs.shape == (k1, k1) and ps.shape == (x.n_vertices,)
     assert 0 <= ps.min() and ps.max() < y.n_vertices
+    # ZoomOut's start: the network's k by default; another start fits C_k0 to the network's
+    # point map and refines from there (known answer: the same steps by hand)
+    from torch_awft.nn.fmap_net import predict_shapes, shape_for_mesh
+    from torch_awft.spectral import fmaps
+
+    sx, sy = (shape_for_mesh(model, s.mesh, cache=cache) for s in (x, y))
+    kw = {"zoomout": True, "zoomout_to": k1, "zoomout_step": 3}
+    default, _ = predict_shapes(model, sx, sy, **kw)
+    same, _ = predict_shapes(model, sx, sy, zoomout_start=model.k, **kw)
+    assert np.array_equal(default, same)
+    k0 = model.k + 3
+    pk, ck = predict_shapes(model, sx, sy, zoomout_start=k0, **kw)
+    net, _ = predict_shapes(model, sx, sy)
+    phi_x, phi_y = sx.ops.evecs.double().numpy(), sy.ops.evecs.double().numpy()
+    mass_x = sx.ops.mass.double().numpy()
+    c0 = fmaps.fmap_from_point_map(net, phi_y[:, :k0], phi_x[:, :k0], mass_x)
+    c_ref, p_ref = fmaps.zoomout(c0, phi_y, phi_x, mass_x, k_final=k1, step=3)
+    assert np.array_equal(pk, p_ref) and np.allclose(ck, c_ref.T) and ck.shape == (k1, k1)
+    assert not np.array_equal(pk, default)  # the start changes the refined map
+    with pytest.raises(Exception, match="zoomout_start"):
+        predict_shapes(model, sx, sy, zoomout_start=0, **kw)
 
 
 def test_resume_gives_bit_identical_weights(cache, tmp_path):

@@ -205,6 +205,8 @@ def test_sampled_zoomout_matches_the_full_one(human_poses):
         fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=50, step=2, samples=idx[:40])
     with pytest.raises(Exception, match="zoomout_samples"):
         fmaps.FmapSettings(zoomout_samples=0)
+    with pytest.raises(Exception, match="zoomout_start"):
+        fmaps.FmapSettings(zoomout_start=0)
 
 
 def test_zoomout_on_a_large_mesh_reports_each_iteration(human_poses, monkeypatch, caplog):

@@ -59,6 +59,9 @@ def _add_fmap_args(p: argparse.ArgumentParser) -> None:
                    help="ZoomOut iterates on S random vertices of each source mesh that has "
                         "more, the final map covers all (default: every vertex; for meshes of "
                         "1e5 vertices, e.g. 10000)")
+    p.add_argument("--zoomout-start", type=int, default=None, metavar="K0",
+                   help="learned-fmap / learned:NAME: ZoomOut starts from the K0-square map "
+                        "fitted to the network's point map (default: the network's k, 30)")
 
 
 def _fmap_settings(args: argparse.Namespace):
@@ -66,7 +69,8 @@ def _fmap_settings(args: argparse.Namespace):
     from torch_awft.spectral.fmaps import FmapSettings
 
     return FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
-                        zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples)
+                        zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples,
+                        zoomout_start=args.zoomout_start)
 
 
 def _add_scheduler_args(p: argparse.ArgumentParser) -> None:
@@ -202,6 +206,7 @@ def cli_constraints() -> dict[str, list]:
         "--jobs": PRECOMPUTE["jobs"], "--k": [*PRECOMPUTE["k"], None], "--workers": positive,
         "--limit-pairs": positive, "--fmap-k": FMAP["k"], "--zoomout-to": FMAP["zoomout_to"],
         "--zoomout-step": FMAP["zoomout_step"], "--zoomout-samples": FMAP["zoomout_samples"],
+        "--zoomout-start": FMAP["zoomout_start"],
         "--segments": positive,
         "--max-columns": FEATURE_CONSTRAINTS["max_columns"],
         "--runs": ENSEMBLE_CONSTRAINTS["n_runs"], "--max-iter": SEGMENT_CONSTRAINTS["max_iter"],

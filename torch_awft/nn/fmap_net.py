@@ -281,7 +281,8 @@ def shape_for_mesh(model: FmapNet, mesh: Any, *, cache: Any = None, name: str = 
 @torch.no_grad()
 def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool = False,
                    zoomout_to: int = 100, zoomout_step: int = 5, feat_x: Tensor | None = None,
-                   feat_y: Tensor | None = None, zoomout_samples: int | None = None
+                   feat_y: Tensor | None = None, zoomout_samples: int | None = None,
+                   zoomout_start: int | None = None
                    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`); ``feat_x`` /
     ``feat_y`` are the shapes' features when already computed (``model.features``, eval
@@ -289,7 +290,8 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
     from torch_awft.spectral import fmaps
 
     validate({"zoomout_to": zoomout_to, "zoomout_step": zoomout_step,
-              "zoomout_samples": zoomout_samples}, fmaps.SETTINGS_CONSTRAINTS, "predict_shapes")
+              "zoomout_samples": zoomout_samples, "zoomout_start": zoomout_start},
+             fmaps.SETTINGS_CONSTRAINTS, "predict_shapes")
     was = model.training
     model.eval()
     try:
@@ -300,8 +302,8 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
     finally:
         model.train(was)
     if zoomout:
-        k0 = model.k
         kmax = min(x.ops.evecs.shape[1], y.ops.evecs.shape[1])
+        k0 = min(zoomout_start or model.k, kmax)
         k1 = k0 + max(0, (min(zoomout_to, kmax) - k0) // zoomout_step) * zoomout_step
         phi_x = x.ops.evecs.double().numpy()
         phi_y = y.ops.evecs.double().numpy()
@@ -317,7 +319,7 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
 
 def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
                 zoomout: bool = False, zoomout_to: int = 100, zoomout_step: int = 5,
-                zoomout_samples: int | None = None
+                zoomout_samples: int | None = None, zoomout_start: int | None = None
                 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Match two meshes with a trained model; computes the bases and inputs it needs.
 
@@ -330,6 +332,8 @@ def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
         ``zoomout_step``, capped at the eigenpairs of the shapes' bases)
     zoomout_samples : ZoomOut iterates on this many vertices of X when X has more (as
         :attr:`~torch_awft.spectral.fmaps.FmapSettings.zoomout_samples`; None: every vertex)
+    zoomout_start : ZoomOut starts from the map of this size fitted to the network's point
+        map (None: the network's ``k``; capped at the eigenpairs of the bases)
 
     Returns
     -------
@@ -341,4 +345,5 @@ def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
     x = shape_for_mesh(model, mesh_x, cache=cache, name="x")
     y = shape_for_mesh(model, mesh_y, cache=cache, name="y")
     return predict_shapes(model, x, y, zoomout=zoomout, zoomout_to=zoomout_to,
-                          zoomout_step=zoomout_step, zoomout_samples=zoomout_samples)
+                          zoomout_step=zoomout_step, zoomout_samples=zoomout_samples,
+                          zoomout_start=zoomout_start)

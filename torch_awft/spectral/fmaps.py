@@ -112,6 +112,7 @@ SETTINGS_CONSTRAINTS = {
     "zoomout_to": [Interval(int, 1, None)],
     "zoomout_step": [Interval(int, 1, None)],
     "zoomout_samples": [Interval(int, 1, None), None],
+    "zoomout_start": [Interval(int, 1, None), None],
     "method": [Options(("auto", "rows", "exact", "lbfgs"))],
     "weights": [Satisfies(lambda w: isinstance(w, FmapWeights), "an FmapWeights",
                           examples=[{"descriptor": 1.0}])],
@@ -136,6 +137,10 @@ class FmapSettings:
         final point map covers every vertex. None (default): every vertex, as in the paper.
         For meshes of 10⁵ vertices, where each full iteration costs minutes.
     method : solver (:meth:`FmapProblem.solve`)
+    zoomout_start : learned pipelines only: ZoomOut starts from the ``zoomout_start`` square
+        map fitted to the network's point map (None, default: the network's own ``k``). The
+        axiomatic pipeline starts from its ``k``. On the FAUST_r validation shapes a start of
+        50 refined the shipped model's maps better than 30 (README, "Deep functional maps").
     """
 
     k: int = 30
@@ -144,6 +149,7 @@ class FmapSettings:
     zoomout_step: int = 5
     method: str = "auto"
     zoomout_samples: int | None = None
+    zoomout_start: int | None = None
 
     def __post_init__(self) -> None:
         validate(vars(self), SETTINGS_CONSTRAINTS, "FmapSettings")

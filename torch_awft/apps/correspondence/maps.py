@@ -89,7 +89,8 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
                 p2p, _ = predict_shapes(model, sx, sy, zoomout=zoom, feat_x=fx, feat_y=fy,
                                         zoomout_to=settings.zoomout_to,
                                         zoomout_step=settings.zoomout_step,
-                                        zoomout_samples=settings.zoomout_samples)
+                                        zoomout_samples=settings.zoomout_samples,
+                                        zoomout_start=settings.zoomout_start)
                 return p2p
 
             label = f"{model.method}+{base}"
