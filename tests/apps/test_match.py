@@ -111,6 +111,19 @@ def test_fmap_follows_the_convention(posed, permuted):
     assert np.abs(np.abs(np.diag(c2)) - 1).max() < 1e-6  # a permutation: C = ±I
 
 
+def test_zoomout_start_is_said_to_be_for_learned_maps(posed, permuted, caplog):
+    """The axiomatic pipeline starts ZoomOut from its own k: a zoomout_start there is named in
+    a warning, not silently dropped, and the map is the one without it."""
+    import logging
+
+    m2, _ = permuted
+    plain = match(posed, m2, "wks", "fmap+zoomout")
+    with caplog.at_level(logging.WARNING, logger="torch_awft.apps.correspondence.maps"):
+        c = match(posed, m2, "wks", "fmap+zoomout", fmap_settings=FmapSettings(zoomout_start=50))
+    assert "zoomout_start=50 is for learned maps" in caplog.text
+    np.testing.assert_array_equal(c.map, plain.map)
+
+
 def test_bad_methods_and_checkpoints(tmp_path, posed):
     with pytest.raises(ConfigError, match="unknown method 'sift'"):
         match(posed, posed, "sift")

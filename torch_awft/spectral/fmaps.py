@@ -139,8 +139,9 @@ class FmapSettings:
     method : solver (:meth:`FmapProblem.solve`)
     zoomout_start : learned pipelines only: ZoomOut starts from the ``zoomout_start`` square
         map fitted to the network's point map (None, default: the network's own ``k``). The
-        axiomatic pipeline starts from its ``k``. On the FAUST_r validation shapes a start of
-        50 refined the shipped model's maps better than 30 (README, "Deep functional maps").
+        axiomatic pipeline starts from its ``k`` (and warns when this is set). On the FAUST_r
+        validation shapes a start of 50 refined the shipped model's maps better than 30
+        (README, "Deep functional maps").
     """
 
     k: int = 30

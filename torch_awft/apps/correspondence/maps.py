@@ -7,11 +7,14 @@ Layer 5.  Maps follow :mod:`torch_awft.spectral.maps`: ``map[x]`` is the target 
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 from typing import Any
 
 from torch_awft.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 
 def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, cache=None,
@@ -111,6 +114,10 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
 
             weights = replace(weights, orientation=0.0)
         zoom = settings.zoomout_to if "zoomout" in tokens else None
+        if zoom is not None and settings.zoomout_start is not None:
+            log.warning("%s: zoomout_start=%d is for learned maps; this pipeline's ZoomOut "
+                        "starts from its functional map (k=%d)", pipe, settings.zoomout_start,
+                        settings.k)
         for desc_name in descriptors:
             if desc_name.split("[", 1)[0] not in method_labels:
                 continue
