@@ -15,7 +15,9 @@ all_ordered --shapes 70-79`` (the ZoomOut size is chosen there: ``--zoomout-to``
 records into one table:
 mean geodesic error ×100 (heat geodesics / √area on the ``vts`` rows), PCK at 0.025 / 0.05 /
 0.10, the fraction of flipped maps (closer to the mirrored ground truth ``.sym.vts``), the
-worst pair, seconds per pair.
+worst pair, seconds per pair; ``compare --a A/records.json --b B/s*/records.json`` puts two
+evaluations of the same pairs side by side (within / across subjects, pairs worse or better
+by more than ``--margin`` ×100).
 
     python benchmarks/fmap_eval.py run --ckpt faust_r --ckpt faust_r_wks --cache /work/cache \\
         --data-root $AWFT_DATA_ROOT --shard 0/2 --out /tmp/fmap_eval/s0
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace) -> None:
             continue
         pipes = [f"learned-fmap{z}:{c}" for c in args.ckpt]
         res = run_evaluation(ds, sub, [], out / tag, cache=args.cache, pipeline=pipes,
-                              plots=False, geodesic_cache=args.geodesic_cache,
+                             plots=False, geodesic_cache=args.geodesic_cache,
                              progress=not args.quiet, fmap_settings=settings)
         timing = json.loads((out / tag / "timing.json").read_text())
         secs.update({k: [v, len(sub)] for k, v in timing.get("map_s_per_pair", {}).items()})
@@ -78,13 +81,19 @@ def run(args: argparse.Namespace) -> None:
     print(f"{len(rows)} records -> {out / 'records.json'}")
 
 
-def summarize(args: argparse.Namespace) -> None:
+def _read(files: list[str]) -> tuple[list[dict], dict[str, list]]:
+    """The per-pair records of ``run`` outputs and, per method, (seconds per pair, pairs)."""
     rows, secs = [], {}
-    for f in args.files:
+    for f in files:
         d = json.loads(Path(f).read_text())
         rows += d["records"]
         for m, (s, n) in d["map_s_per_pair"].items():
             secs.setdefault(m, []).append((s, n))
+    return rows, secs
+
+
+def summarize(args: argparse.Namespace) -> None:
+    rows, secs = _read(args.files)
     methods = list(dict.fromkeys(r["method"] for r in rows))
     print("| model / pipeline | pairs | mean err ×100 | PCK@0.025 | PCK@0.05 | PCK@0.10 | "
           "flipped maps | worst pair (×100) | s / pair |")
@@ -108,6 +117,37 @@ def summarize(args: argparse.Namespace) -> None:
               f"{o['worst_pair']} ({o['worst_x100']:.1f}) | {sp:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def _subject(shape: str) -> int:
+    """FAUST subject of a shape name (``tr_reg_085`` -> 8)."""
+    return int(re.search(r"(\d+)$", shape).group(1)) // 10
+
+
+def compare(args: argparse.Namespace) -> None:
+    """Two evaluations of the same pairs, per method: mean error ×100 overall, within and
+    across subjects, and the pairs more than ``--margin`` ×100 worse / better in ``--b``."""
+    (rows_a, _), (rows_b, _) = _read(args.a), _read(args.b)
+    print("| model / pipeline | pairs | A | B | intra-subject A → B | inter-subject A → B | "
+          f"pairs worse in B by > {args.margin:g} | better |")
+    print("|---|---|---|---|---|---|---|---|")
+    for m in dict.fromkeys(r["method"] for r in rows_a):
+        a = {r["pair"]: 100 * r["mean_error"] for r in rows_a if r["method"] == m}
+        b = {r["pair"]: 100 * r["mean_error"] for r in rows_b if r["method"] == m}
+        pairs = [k for k in a if k in b]
+        if not pairs:
+            continue
+        intra = [k for k in pairs if len({_subject(n) for n in k.split("-")}) == 1]
+        inter = [k for k in pairs if k not in set(intra)]
+
+        def mean(d, ks):
+            return f"{np.mean([d[k] for k in ks]):.2f}" if ks else "–"
+
+        worse = sum(b[k] > a[k] + args.margin for k in pairs)
+        better = sum(b[k] < a[k] - args.margin for k in pairs)
+        print(f"| {m} | {len(pairs)} | {mean(a, pairs)} | {mean(b, pairs)} | "
+              f"{mean(a, intra)} → {mean(b, intra)} ({len(intra)}) | "
+              f"{mean(a, inter)} → {mean(b, inter)} ({len(inter)}) | {worse} | {better} |")
 
 
 def main() -> None:
@@ -150,8 +190,12 @@ def main() -> None:
     s = sub.add_parser("summarize")
     s.add_argument("files", nargs="+")
     s.add_argument("--json")
+    c = sub.add_parser("compare", help="two evaluations of the same pairs, pair by pair")
+    c.add_argument("--a", nargs="+", required=True, help="records.json files of evaluation A")
+    c.add_argument("--b", nargs="+", required=True, help="records.json files of evaluation B")
+    c.add_argument("--margin", type=float, default=1.0, help="×100 (default 1)")
     args = ap.parse_args()
-    (run if args.cmd == "run" else summarize)(args)
+    {"run": run, "summarize": summarize, "compare": compare}[args.cmd](args)
 
 
 if __name__ == "__main__":
