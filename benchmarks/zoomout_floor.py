@@ -12,8 +12,9 @@ to 1.75–1.81. This script measures what ZoomOut and the spectral map give when
   what ZoomOut's last step does), k = 30, 100, 150, 200;
 * ``true C_30 + ZoomOut 30→k``: ZoomOut (step 5) started from the true map's C_30;
 * with ``--ckpt``: the trained model's map (nearest features) and ZoomOut (step 5, to the
-  last ``--zoomout-to``) started from that map's C_k0 for each ``--starts`` k0 (the
-  evaluation starts at the model's k = 30).
+  last ``--zoomout-to``) started from that map's C_k0 for each ``--starts`` k0, through
+  :func:`~torch_awft.nn.fmap_net.predict_shapes` (``zoomout_start=k0``), the code behind
+  ``fmap_eval.py --zoomout-start`` (the evaluation's default start is the model's k = 30).
 
 If the true map, pushed through ZoomOut, lands about where the networks' maps do, ZoomOut's
 result is set by ZoomOut and the basis, not by the network.
@@ -43,6 +44,7 @@ def true_map(pair, vertices_x: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
+    from torch_awft._atomic import atomic_write
     from torch_awft.apps.correspondence import make_dataset
     from torch_awft.apps.correspondence.describe import _isotropic_bases
     from torch_awft.apps.correspondence.evaluation import evaluation_pairs
@@ -79,36 +81,37 @@ def main() -> None:
     ks = [int(k) for k in args.ks.split(",")]
     tos = [int(k) for k in args.zoomout_to.split(",")]
 
-    feats = {}
+    learned = {}  # name -> (FmapShape, features) of the model
     if args.ckpt:
         import torch
 
-        from torch_awft.nn.fmap_layer import feature_point_map
-        from torch_awft.nn.fmap_net import load_fmap_checkpoint, shape_for_mesh
+        from torch_awft.nn.fmap_net import load_fmap_checkpoint, predict_shapes, shape_for_mesh
 
         model = load_fmap_checkpoint(args.ckpt)
-        with torch.no_grad():
-            feats = {n: model.features(shape_for_mesh(model, s.mesh, cache=args.cache, name=n))
-                     for n, s in by_name.items()}
+        for n, s in by_name.items():
+            shape = shape_for_mesh(model, s.mesh, cache=args.cache, name=n)
+            with torch.no_grad():
+                learned[n] = (shape, model.features(shape))
     maps: dict[str, dict[str, np.ndarray]] = {}
     for p in pairs:
         px, py, mass_x = phi[p.x], phi[p.y], bases[p.x].mass
         m = true_map(p, by_name[p.x].mesh.vertices)
         maps.setdefault("true map", {})[p.label] = m
+        true_c = {k: fmap_from_point_map(m, py[:, :k], px[:, :k], mass_x) for k in {*ks, 30}}
         for k in ks:
-            c = fmap_from_point_map(m, py[:, :k], px[:, :k], mass_x)
             maps.setdefault(f"true C_{k} -> point map", {})[p.label] = point_map(
-                c, py[:, :k], px[:, :k])
-        c30 = fmap_from_point_map(m, py[:, :30], px[:, :30], mass_x)
+                true_c[k], py[:, :k], px[:, :k])
+        c30 = true_c[30]
         for to in tos:
             _, z = zoomout(c30, py, px, mass_x, k_final=to, step=5)
             maps.setdefault(f"true C_30 + ZoomOut 30->{to}", {})[p.label] = z
-        if feats:
-            net = feature_point_map(feats[p.x], feats[p.y])
+        if learned:
+            (sx, fx), (sy, fy) = learned[p.x], learned[p.y]
+            net, _ = predict_shapes(model, sx, sy, feat_x=fx, feat_y=fy)
             maps.setdefault("network map", {})[p.label] = net
             for k0 in (int(k) for k in args.starts.split(",")):
-                c0 = fmap_from_point_map(net, py[:, :k0], px[:, :k0], mass_x)
-                _, z = zoomout(c0, py, px, mass_x, k_final=tos[-1], step=5)
+                z, _ = predict_shapes(model, sx, sy, feat_x=fx, feat_y=fy, zoomout=True,
+                                      zoomout_to=tos[-1], zoomout_step=5, zoomout_start=k0)
                 maps.setdefault(f"network C_{k0} + ZoomOut {k0}->{tos[-1]}", {})[p.label] = z
     res = evaluate_maps(maps, pairs, progress=False)
     out = Path(args.out)
@@ -123,7 +126,8 @@ def main() -> None:
         pck = float(np.mean([np.interp(0.025, *r.curves["cqc"]) for r in rs]))
         table[method] = {"mean_error_x100": err, "pck@0.025": pck, "n_pairs": len(rs)}
         print(f"| {method} | {err:.2f} | {pck:.3f} |")
-    (out / "zoomout_floor.json").write_text(json.dumps(table, indent=1))
+    with atomic_write(out / "zoomout_floor.json", "w") as fh:
+        json.dump(table, fh, indent=1)
 
 
 if __name__ == "__main__":
