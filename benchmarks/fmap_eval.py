@@ -36,6 +36,15 @@ import numpy as np
 _PCK = (0.025, 0.05, 0.10)
 
 
+def pairs_within(pairs: list[tuple[int, int]], shapes: str) -> list[tuple[int, int]]:
+    """The pairs of dataset indices both in ``shapes`` ("LO-HI", inclusive)."""
+    try:
+        lo, hi = (int(v) for v in shapes.split("-"))
+    except ValueError:
+        raise SystemExit(f"--shapes {shapes!r}: expected LO-HI, e.g. 70-79") from None
+    return [p for p in pairs if lo <= min(p) and max(p) <= hi]
+
+
 def run(args: argparse.Namespace) -> None:
     from torch_awft._atomic import atomic_write
     from torch_awft.apps.correspondence import make_dataset, run_evaluation
@@ -44,8 +53,7 @@ def run(args: argparse.Namespace) -> None:
     ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
     pairs = ds.pairs(args.protocol)
     if args.shapes:
-        lo, hi = (int(v) for v in args.shapes.split("-"))
-        pairs = [p for p in pairs if lo <= min(p) and max(p) <= hi]
+        pairs = pairs_within(pairs, args.shapes)
     settings = FmapSettings(zoomout_to=args.zoomout_to, zoomout_step=args.zoomout_step,
                             zoomout_start=args.zoomout_start)
     i, n = (int(v) for v in args.shard.split("/"))
@@ -116,7 +124,10 @@ def summarize(args: argparse.Namespace) -> None:
               f"{o['pck@0.05']:.3f} | {o['pck@0.1']:.3f} | {o['n_flipped']}/{o['n_pairs']} | "
               f"{o['worst_pair']} ({o['worst_x100']:.1f}) | {sp:.2f} |")
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+        from torch_awft._atomic import atomic_write
+
+        with atomic_write(Path(args.json), "w") as fh:
+            json.dump(out, fh, indent=1)
 
 
 def _subject(shape: str) -> int:

@@ -44,6 +44,8 @@ def true_map(pair, vertices_x: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
+    from fmap_eval import pairs_within  # benchmarks/, the script's folder
+
     from torch_awft._atomic import atomic_write
     from torch_awft.apps.correspondence import make_dataset
     from torch_awft.apps.correspondence.describe import _isotropic_bases
@@ -68,8 +70,7 @@ def main() -> None:
     args = ap.parse_args()
 
     ds = make_dataset(args.dataset, root=args.data_root, split=args.split, cache=args.cache)
-    lo, hi = (int(v) for v in args.shapes.split("-"))
-    index_pairs = [p for p in ds.pairs(args.protocol) if lo <= min(p) and max(p) <= hi]
+    index_pairs = pairs_within(ds.pairs(args.protocol), args.shapes)
     used = sorted({i for p in index_pairs for i in p})
     samples = {i: ds[i] for i in used}
     by_name = {s.name: s for s in samples.values()}
