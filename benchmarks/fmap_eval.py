@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> None:
     if args.shapes:
         pairs = pairs_within(pairs, args.shapes)
     settings = FmapSettings(zoomout_to=args.zoomout_to, zoomout_step=args.zoomout_step,
-                            zoomout_start=args.zoomout_start)
+                            zoomout_start=args.zoomout_start,
+                            zoomout_feature_weight=args.zoomout_feature_weight)
     i, n = (int(v) for v in args.shard.split("/"))
     pairs = [p for p in pairs if (p[1] % n) == i]
     if args.unordered:
@@ -178,6 +179,8 @@ def main() -> None:
     r.add_argument("--zoomout-to", type=int, default=100, help="final ZoomOut size")
     r.add_argument("--zoomout-step", type=int, default=5, help="ZoomOut step")
     r.add_argument("--zoomout-start", type=int, help="ZoomOut start size (default: model k)")
+    r.add_argument("--zoomout-feature-weight", type=float, default=0.0, metavar="ALPHA",
+                   help="weight of the network's features in ZoomOut (FmapSettings)")
     r.add_argument("--data-root")
     r.add_argument("--cache")
     r.add_argument("--geodesic-cache")

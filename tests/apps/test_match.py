@@ -111,7 +111,7 @@ def test_fmap_follows_the_convention(posed, permuted):
     assert np.abs(np.abs(np.diag(c2)) - 1).max() < 1e-6  # a permutation: C = ±I
 
 
-def test_zoomout_start_is_said_to_be_for_learned_maps(posed, permuted, caplog):
+def test_learned_zoomout_options_are_said_to_be_for_learned_maps(posed, permuted, caplog):
     """The axiomatic pipeline starts ZoomOut from its own k: a zoomout_start there is named in
     a warning, not silently dropped, and the map is the one without it."""
     import logging
@@ -121,6 +121,12 @@ def test_zoomout_start_is_said_to_be_for_learned_maps(posed, permuted, caplog):
     with caplog.at_level(logging.WARNING, logger="torch_awft.apps.correspondence.maps"):
         c = match(posed, m2, "wks", "fmap+zoomout", fmap_settings=FmapSettings(zoomout_start=50))
     assert "zoomout_start=50 is for learned maps" in caplog.text
+    np.testing.assert_array_equal(c.map, plain.map)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="torch_awft.apps.correspondence.maps"):
+        c = match(posed, m2, "wks", "fmap+zoomout",
+                  fmap_settings=FmapSettings(zoomout_feature_weight=0.33))
+    assert "zoomout_feature_weight=0.33 is for learned maps" in caplog.text
     np.testing.assert_array_equal(c.map, plain.map)
 
 
@@ -164,9 +170,11 @@ def test_learned_wiring(monkeypatch, posed, permuted):
         return "model"
 
     def fake_predict(model, mx, my, *, cache=None, zoomout=False, zoomout_to=100,
-                     zoomout_step=5, zoomout_samples=None, zoomout_start=None):
+                     zoomout_step=5, zoomout_samples=None, zoomout_start=None,
+                     zoomout_feature_weight=0.0):
         calls["predict"] = (model, mx.n_vertices, my.n_vertices, zoomout)
-        calls["zoomout"] = (zoomout_to, zoomout_step, zoomout_samples, zoomout_start)
+        calls["zoomout"] = (zoomout_to, zoomout_step, zoomout_samples, zoomout_start,
+                            zoomout_feature_weight)
         return inv.copy(), np.eye(5)
 
     monkeypatch.setattr(fmap_net, "load_fmap_checkpoint", fake_load)
@@ -174,13 +182,13 @@ def test_learned_wiring(monkeypatch, posed, permuted):
     c = match(posed, m2, "learned:faust_r", "fmap+zoomout")
     np.testing.assert_array_equal(c.map, inv)
     assert calls == {"load": "faust_r", "predict": ("model", 602, 602, True),
-                     "zoomout": (100, 5, None, None)}
+                     "zoomout": (100, 5, None, None, 0.0)}
     assert c.fmap is None and c.extras["C_xy"].shape == (5, 5)
     # the user's ZoomOut settings reach the network's refinement
     match(posed, m2, "learned:faust_r", "fmap+zoomout",
           fmap_settings=FmapSettings(zoomout_to=60, zoomout_step=3, zoomout_samples=400,
-                                     zoomout_start=50))
-    assert calls["zoomout"] == (60, 3, 400, 50)
+                                     zoomout_start=50, zoomout_feature_weight=0.33))
+    assert calls["zoomout"] == (60, 3, 400, 50, 0.33)
     c = match(posed, m2, "learned-fmap:x.pt", "fmap")
     assert calls["load"] == "x.pt" and calls["predict"][3] is False
     monkeypatch.setattr(fmap_net, "predict_map", lambda *a, **k: (inv[:10], None))

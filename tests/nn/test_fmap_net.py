@@ -216,7 +216,8 @@ def test_training_lowers_the_loss_and_the_validation_error(trained):
         assert (trained.out / name).is_file()
 
 
-def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cache, tmp_path):
+def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cache, tmp_path,
+                                                                  caplog):
     model = load_fmap_checkpoint(trained.out / "best.pt")
     assert not model.training and model.method == "awft" and model.frames == "aligned"
     ds = T.make_dataset(cfg(cache))
@@ -265,6 +266,30 @@ def test_checkpoint_reloads_to_identical_outputs_and_predicts_maps(trained, cach
     assert not np.array_equal(pk, default)  # the start changes the refined map
     with pytest.raises(Exception, match="zoomout_start"):
         predict_shapes(model, sx, sy, zoomout_start=0, **kw)
+    # the features in ZoomOut's steps: the network's, as unit rows (the same steps by hand)
+    pf, cf = predict_shapes(model, sx, sy, zoomout_feature_weight=0.3, **kw)
+    with torch.no_grad():
+        fx, fy = (torch.nn.functional.normalize(model.features(s), dim=-1).double().numpy()
+                  for s in (sx, sy))
+    c0 = fmaps.fmap_from_point_map(net, phi_y[:, :model.k], phi_x[:, :model.k], mass_x)
+    c_ref, p_ref = fmaps.zoomout(c0, phi_y, phi_x, mass_x, k_final=k1, step=3,
+                                 features_src=fy, features_tgt=fx, feature_weight=0.3)
+    assert np.array_equal(pf, p_ref) and np.allclose(cf, c_ref.T)
+    with pytest.raises(Exception, match="zoomout_feature_weight"):
+        predict_shapes(model, sx, sy, zoomout_feature_weight=-1.0, **kw)
+    # a size beyond the operators' eigenpairs stops there, and a WARNING says so, once
+    import logging
+
+    from torch_awft.nn import fmap_net
+
+    fmap_net._CAPS_SAID.clear()
+    kmax = min(sx.ops.evecs.shape[1], sy.ops.evecs.shape[1])
+    with caplog.at_level(logging.WARNING, logger="torch_awft.nn.fmap_net"):
+        for _ in range(2):
+            _, cc = predict_shapes(model, sx, sy, zoomout=True, zoomout_to=10_000,
+                                   zoomout_step=1)
+    assert cc.shape == (kmax, kmax)
+    assert caplog.text.count(f"ZoomOut to 10000 stops at {kmax}") == 1
 
 
 def test_resume_gives_bit_identical_weights(cache, tmp_path):

@@ -209,6 +209,44 @@ def test_sampled_zoomout_matches_the_full_one(human_poses):
         fmaps.FmapSettings(zoomout_start=0)
 
 
+def test_zoomout_with_features(human_poses):
+    """feature_weight 0 is ZoomOut itself; a weight that dwarfs the spectral rows (scaled to
+    unit mean square) gives the features' own nearest neighbours; in between, features that
+    know the truth make the map better than spectral alignment alone."""
+    y, sx, sy, c = human_poses
+    n = len(sx.mass)
+    rng = np.random.default_rng(0)
+    feat_y = rng.normal(size=(n, 8))
+    feat_x = feat_y + 0.3 * rng.normal(size=(n, 8))  # the truth is the identity
+    kw = {"k_final": 30, "step": 5, "features_src": feat_y, "features_tgt": feat_x}
+    plain = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=30, step=5)
+    zero = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, feature_weight=0.0, **kw)
+    np.testing.assert_array_equal(zero[1], plain[1])
+    np.testing.assert_allclose(zero[0], plain[0])
+    huge = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, feature_weight=1e4, **kw)[1]
+    nearest = np.square(feat_x[:, None] - feat_y[None]).sum(-1).argmin(axis=1)
+    np.testing.assert_array_equal(huge, nearest)
+    vy = y.mesh.vertices
+    err = lambda p: np.linalg.norm(vy[p] - vy, axis=1).mean()  # noqa: E731
+    some = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, feature_weight=0.5, **kw)[1]
+    assert err(some) < 0.8 * err(plain[1]) and err(some) < 0.8 * err(nearest)
+    # samples and the adjoint variant take the features too
+    idx = fmaps.sample_vertices(n, n // 2)
+    ps = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, samples=idx, feature_weight=1e4, **kw)
+    np.testing.assert_array_equal(ps[1], nearest)
+    pa = fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, adjoint=True, feature_weight=1e4, **kw)
+    np.testing.assert_array_equal(pa[1], nearest)
+    with pytest.raises(ValueError, match="needs features_src and features_tgt"):
+        fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=30, step=5, feature_weight=1.0)
+    with pytest.raises(ValueError, match="do not fit"):
+        fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, k_final=30, step=5, feature_weight=1.0,
+                      features_src=feat_y[:-1], features_tgt=feat_x)
+    with pytest.raises(ValueError, match="feature_weight must be >= 0"):
+        fmaps.zoomout(c, sy.evecs, sx.evecs, sx.mass, feature_weight=-1.0, **kw)
+    with pytest.raises(Exception, match="zoomout_feature_weight"):
+        fmaps.FmapSettings(zoomout_feature_weight=-0.1)
+
+
 def test_zoomout_on_a_large_mesh_reports_each_iteration(human_poses, monkeypatch, caplog):
     """On 1e5 vertices ZoomOut runs for minutes: one step line per iteration and a line
     before the final all-vertex map; silent below the large-mesh size."""

@@ -62,6 +62,10 @@ def _add_fmap_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zoomout-start", type=int, default=None, metavar="K0",
                    help="learned-fmap / learned:NAME: ZoomOut starts from the K0-square map "
                         "fitted to the network's point map (default: the network's k, 30)")
+    p.add_argument("--zoomout-feature-weight", type=float, default=0.0, metavar="ALPHA",
+                   help="learned-fmap / learned:NAME: weight of the network's features in "
+                        "ZoomOut's point-map steps (default 0: spectral alignment only; "
+                        "0.75 chosen on the FAUST_r validation shapes)")
 
 
 def _fmap_settings(args: argparse.Namespace):
@@ -70,7 +74,8 @@ def _fmap_settings(args: argparse.Namespace):
 
     return FmapSettings(k=args.fmap_k, zoomout_to=args.zoomout_to,
                         zoomout_step=args.zoomout_step, zoomout_samples=args.zoomout_samples,
-                        zoomout_start=args.zoomout_start)
+                        zoomout_start=args.zoomout_start,
+                        zoomout_feature_weight=args.zoomout_feature_weight)
 
 
 def _add_scheduler_args(p: argparse.ArgumentParser) -> None:
@@ -207,6 +212,7 @@ def cli_constraints() -> dict[str, list]:
         "--limit-pairs": positive, "--fmap-k": FMAP["k"], "--zoomout-to": FMAP["zoomout_to"],
         "--zoomout-step": FMAP["zoomout_step"], "--zoomout-samples": FMAP["zoomout_samples"],
         "--zoomout-start": FMAP["zoomout_start"],
+        "--zoomout-feature-weight": FMAP["zoomout_feature_weight"],
         "--segments": positive,
         "--max-columns": FEATURE_CONSTRAINTS["max_columns"],
         "--runs": ENSEMBLE_CONSTRAINTS["n_runs"], "--max-iter": SEGMENT_CONSTRAINTS["max_iter"],

@@ -41,6 +41,7 @@ public name of the learned functional maps.
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -104,6 +105,9 @@ __all__ = [
 #: Version of the checkpoint dictionary written by :mod:`torch_awft.training.fmap`
 #: (2: DiffusionNet features; format 1 was the two-block "lite" network, no longer loadable).
 CHECKPOINT_FORMAT = 2
+
+log = logging.getLogger(__name__)
+_CAPS_SAID: set[tuple[int, int]] = set()  # (asked, capped) ZoomOut sizes already warned of
 
 
 # ---------------------------------------------------------------------------------------------
@@ -282,7 +286,7 @@ def shape_for_mesh(model: FmapNet, mesh: Any, *, cache: Any = None, name: str = 
 def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool = False,
                    zoomout_to: int = 100, zoomout_step: int = 5, feat_x: Tensor | None = None,
                    feat_y: Tensor | None = None, zoomout_samples: int | None = None,
-                   zoomout_start: int | None = None
+                   zoomout_start: int | None = None, zoomout_feature_weight: float = 0.0
                    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """:func:`predict_map` on prepared shapes (:func:`shape_for_mesh`); ``feat_x`` /
     ``feat_y`` are the shapes' features when already computed (``model.features``, eval
@@ -290,7 +294,8 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
     from torch_awft.spectral import fmaps
 
     validate({"zoomout_to": zoomout_to, "zoomout_step": zoomout_step,
-              "zoomout_samples": zoomout_samples, "zoomout_start": zoomout_start},
+              "zoomout_samples": zoomout_samples, "zoomout_start": zoomout_start,
+              "zoomout_feature_weight": zoomout_feature_weight},
              fmaps.SETTINGS_CONSTRAINTS, "predict_shapes")
     was = model.training
     model.eval()
@@ -305,21 +310,32 @@ def predict_shapes(model: FmapNet, x: FmapShape, y: FmapShape, *, zoomout: bool 
         kmax = min(x.ops.evecs.shape[1], y.ops.evecs.shape[1])
         k0 = min(zoomout_start or model.k, kmax)
         k1 = k0 + max(0, (min(zoomout_to, kmax) - k0) // zoomout_step) * zoomout_step
+        if k1 < zoomout_to and (zoomout_to, k1) not in _CAPS_SAID:  # once per process
+            _CAPS_SAID.add((zoomout_to, k1))
+            log.warning("ZoomOut to %d stops at %d: the shapes' operators hold %d eigenpairs "
+                        "(the model's k_diffusion) and ZoomOut grows from %d in steps of %d",
+                        zoomout_to, k1, kmax, k0, zoomout_step)
         phi_x = x.ops.evecs.double().numpy()
         phi_y = y.ops.evecs.double().numpy()
         mass_x = x.ops.mass.double().numpy()
         c_yx = fmaps.fmap_from_point_map(p2p, phi_y[:, :k0], phi_x[:, :k0], mass_x)
         if k1 > k0:
             samples = fmaps.sample_vertices(phi_x.shape[0], zoomout_samples)
+            feats = {}
+            if zoomout_feature_weight > 0:  # cosine similarity: unit rows
+                unit = [nn.functional.normalize(f, dim=-1).double().numpy() for f in (fy, fx)]
+                feats = {"features_src": unit[0], "features_tgt": unit[1],
+                         "feature_weight": zoomout_feature_weight}
             c_yx, p2p = fmaps.zoomout(c_yx, phi_y, phi_x, mass_x, k_final=k1, step=zoomout_step,
-                                      samples=samples)
+                                      samples=samples, **feats)
         c_xy = np.ascontiguousarray(c_yx.T)  # adjoint: C is orthogonal for an isometry
     return np.asarray(p2p, np.int64), c_xy
 
 
 def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
                 zoomout: bool = False, zoomout_to: int = 100, zoomout_step: int = 5,
-                zoomout_samples: int | None = None, zoomout_start: int | None = None
+                zoomout_samples: int | None = None, zoomout_start: int | None = None,
+                zoomout_feature_weight: float = 0.0
                 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Match two meshes with a trained model; computes the bases and inputs it needs.
 
@@ -329,11 +345,14 @@ def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
     mesh_x, mesh_y : :class:`~torch_awft.geometry.mesh.Mesh`
     cache : bases cache folder or :class:`~torch_awft.geometry.cache.BasesCache` (None: none)
     zoomout : refine the map from the features by ZoomOut (k → ``zoomout_to`` in steps of
-        ``zoomout_step``, capped at the eigenpairs of the shapes' bases)
+        ``zoomout_step``), on the shapes' operators: capped at the model's ``k_diffusion``
+        eigenpairs (128 for the shipped models; a WARNING says so once per process)
     zoomout_samples : ZoomOut iterates on this many vertices of X when X has more (as
         :attr:`~torch_awft.spectral.fmaps.FmapSettings.zoomout_samples`; None: every vertex)
     zoomout_start : ZoomOut starts from the map of this size fitted to the network's point
         map (None: the network's ``k``; capped at the eigenpairs of the bases)
+    zoomout_feature_weight : weight of the network's features (unit rows) in ZoomOut's
+        point-map steps (:func:`~torch_awft.spectral.zoomout.zoomout`; 0: spectral only)
 
     Returns
     -------
@@ -346,4 +365,5 @@ def predict_map(model: FmapNet, mesh_x: Any, mesh_y: Any, *, cache: Any = None,
     y = shape_for_mesh(model, mesh_y, cache=cache, name="y")
     return predict_shapes(model, x, y, zoomout=zoomout, zoomout_to=zoomout_to,
                           zoomout_step=zoomout_step, zoomout_samples=zoomout_samples,
-                          zoomout_start=zoomout_start)
+                          zoomout_start=zoomout_start,
+                          zoomout_feature_weight=zoomout_feature_weight)

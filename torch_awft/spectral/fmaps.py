@@ -113,6 +113,7 @@ SETTINGS_CONSTRAINTS = {
     "zoomout_step": [Interval(int, 1, None)],
     "zoomout_samples": [Interval(int, 1, None), None],
     "zoomout_start": [Interval(int, 1, None), None],
+    "zoomout_feature_weight": [Interval(float, 0, None)],
     "method": [Options(("auto", "rows", "exact", "lbfgs"))],
     "weights": [Satisfies(lambda w: isinstance(w, FmapWeights), "an FmapWeights",
                           examples=[{"descriptor": 1.0}])],
@@ -142,6 +143,12 @@ class FmapSettings:
         axiomatic pipeline starts from its ``k`` (and warns when this is set). On the FAUST_r
         validation shapes a start of 50 refined the shipped model's maps better than 30
         (README, "Deep functional maps").
+    zoomout_feature_weight : learned pipelines only: the weight α of the network's features
+        (unit rows) in each ZoomOut point-map step (``feature_weight`` of
+        :func:`~torch_awft.spectral.zoomout.zoomout`; 0, default: the bases alone, as in the
+        paper).
+        Chosen on the FAUST_r validation shapes: 0.75, for the AWFT and the WKS model alike
+        (README, "Deep functional maps").
     """
 
     k: int = 30
@@ -151,6 +158,7 @@ class FmapSettings:
     method: str = "auto"
     zoomout_samples: int | None = None
     zoomout_start: int | None = None
+    zoomout_feature_weight: float = 0.0
 
     def __post_init__(self) -> None:
         validate(vars(self), SETTINGS_CONSTRAINTS, "FmapSettings")

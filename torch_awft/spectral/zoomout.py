@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._progress import is_large, phase, steps
 from torch_awft.spectral._arrays import f64
-from torch_awft.spectral.pointmaps import fmap_from_point_map, point_map
+from torch_awft.spectral.pointmaps import fmap_from_point_map, nearest_rows, point_map
 
 __all__ = ["sample_vertices", "zoomout", "zoomout_energy"]
 
@@ -47,6 +47,9 @@ def zoomout(
     dtype: type = np.float32,
     return_history: bool = False,
     samples: ArrayLike | None = None,
+    features_src: ArrayLike | None = None,
+    features_tgt: ArrayLike | None = None,
+    feature_weight: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]] | tuple[
     NDArray[np.float64], NDArray[np.int64], list[NDArray[np.int64]]
 ]:
@@ -64,6 +67,13 @@ def zoomout(
     O(S · N_src · k) instead of O(N_tgt · N_src · k): what makes ZoomOut usable on meshes of
     10⁵ vertices (``S`` must be well above ``k_final``).
 
+    With ``feature_weight`` α > 0 every point-map step also matches per-vertex features (a
+    learned network's, say): the nearest neighbours are taken on the rows
+    ``[s Φ_tgt, α F_tgt]`` and ``[s Φ_src Cᵀ, α F_src]``, where ``s = √(area_tgt / k)`` scales
+    the spectral rows to a mean squared norm of 1 whatever the size ``k`` (pass unit-norm
+    feature rows so that α weighs like against like). Spectral alignment alone cannot tell
+    apart points that the first ``k`` eigenfunctions do not resolve; the features can.
+
     Parameters
     ----------
     c : ndarray of shape (k0_tgt, k0_src), float; the initial map ``source -> target``
@@ -76,6 +86,9 @@ def zoomout(
     return_history : also return the point map of every iteration (the initial map first;
         with ``samples``, the maps of the sampled vertices except the last)
     samples : ndarray of shape (S,), int, optional; target vertices the iterations use
+    features_src : ndarray of shape (N_src, D), float, optional (with ``feature_weight``)
+    features_tgt : ndarray of shape (N_tgt, D), float, optional (with ``feature_weight``)
+    feature_weight : α ≥ 0, the weight of the features in each point-map step (0: ZoomOut)
 
     Returns
     -------
@@ -101,13 +114,16 @@ def zoomout(
             raise ValueError(f"samples must be at least k_final = {k_final} target vertices "
                              f"in [0, {pt.shape[0]}), got {idx.size}")
         pts, weights = pt[idx], mass[idx]
+    match = _point_map_step(ps, pt, mass, features_src, features_tgt, feature_weight,
+                            adjoint=adjoint, dtype=dtype)
+    sampled = slice(None) if samples is None else idx
     history = []
     n_iter = (k_final - k1) // step
     large = is_large(max(ps.shape[0], pt.shape[0]))  # minutes on 1e5 vertices: say each step
     iterations = (steps(range(n_iter), desc=f"ZoomOut {k1} -> {k_final}", unit="iteration")
                   if large else range(n_iter))
     for _ in iterations:
-        p2p = point_map(cm, ps, pts, adjoint=adjoint, dtype=dtype)
+        p2p = match(cm, pts, sampled)
         history.append(p2p)
         k1, k2 = k1 + step, k2 + step
         if weights is None:
@@ -117,11 +133,41 @@ def zoomout(
     if large:
         phase("ZoomOut: the point map of all %d target vertices among %d", pt.shape[0],
               ps.shape[0])
-    p2p = point_map(cm, ps, pt, adjoint=adjoint, dtype=dtype)
+    p2p = match(cm, pt, slice(None))
     history.append(p2p)
     if return_history:
         return cm, p2p, history
     return cm, p2p
+
+
+def _point_map_step(ps: NDArray, pt: NDArray, mass_tgt: NDArray, feat_src: ArrayLike | None,
+                    feat_tgt: ArrayLike | None, weight: float, *, adjoint: bool, dtype: type):
+    """``match(C, Φ_tgt rows, their indices) -> point map``: :func:`point_map`, or with
+    features the nearest neighbours of the stacked rows of :func:`zoomout`'s docstring."""
+    if not weight >= 0:
+        raise ValueError(f"feature_weight must be >= 0, got {weight}")
+    if weight == 0:
+        return lambda c, phi_t, rows: point_map(c, ps, phi_t, adjoint=adjoint, dtype=dtype)
+    if feat_src is None or feat_tgt is None:
+        raise ValueError("feature_weight > 0 needs features_src and features_tgt")
+    fs = weight * f64(feat_src, "features_src", 2)
+    ft = weight * f64(feat_tgt, "features_tgt", 2)
+    if fs.shape[0] != ps.shape[0] or ft.shape[0] != pt.shape[0] or fs.shape[1] != ft.shape[1]:
+        raise ValueError(f"features of shapes {fs.shape} (source), {ft.shape} (target) do not "
+                         f"fit {ps.shape[0]} source and {pt.shape[0]} target vertices")
+    area = float(np.sum(mass_tgt))
+
+    def match(c: NDArray, phi_t: NDArray, rows: slice | NDArray) -> NDArray[np.int64]:
+        k2, k1 = c.shape
+        scale = np.sqrt(area / k2)
+        if adjoint:
+            query, ref = phi_t[:, :k2] @ c, ps[:, :k1]
+        else:
+            query, ref = phi_t[:, :k2], ps[:, :k1] @ c.T
+        return nearest_rows(np.hstack([scale * query, ft[rows]]),
+                            np.hstack([scale * ref, fs]), dtype=dtype)
+
+    return match
 
 
 def _weighted_fit(phi_t: NDArray, rhs: NDArray, weights: NDArray) -> NDArray[np.float64]:

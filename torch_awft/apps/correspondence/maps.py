@@ -93,7 +93,8 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
                                         zoomout_to=settings.zoomout_to,
                                         zoomout_step=settings.zoomout_step,
                                         zoomout_samples=settings.zoomout_samples,
-                                        zoomout_start=settings.zoomout_start)
+                                        zoomout_start=settings.zoomout_start,
+                                        zoomout_feature_weight=settings.zoomout_feature_weight)
                 return p2p
 
             label = f"{model.method}+{base}"
@@ -118,6 +119,10 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
             log.warning("%s: zoomout_start=%d is for learned maps; this pipeline's ZoomOut "
                         "starts from its functional map (k=%d)", pipe, settings.zoomout_start,
                         settings.k)
+        if zoom is not None and settings.zoomout_feature_weight > 0:
+            log.warning("%s: zoomout_feature_weight=%g is for learned maps (the network's "
+                        "features); this pipeline's ZoomOut aligns the bases only", pipe,
+                        settings.zoomout_feature_weight)
         for desc_name in descriptors:
             if desc_name.split("[", 1)[0] not in method_labels:
                 continue
