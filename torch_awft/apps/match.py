@@ -354,10 +354,7 @@ def _predict_learned(model, checkpoint, mesh_x, mesh_y, cache, zoomout, settings
 
     # the network gives the initial map (its own k); ZoomOut follows the user's settings
     p2p, c_xy = predict_map(model, mesh_x, mesh_y, cache=cache, zoomout=zoomout,
-                            zoomout_to=settings.zoomout_to, zoomout_step=settings.zoomout_step,
-                            zoomout_samples=settings.zoomout_samples,
-                            zoomout_start=settings.zoomout_start,
-                            zoomout_feature_weight=settings.zoomout_feature_weight)
+                            **settings.zoomout_kwargs())
     p2p = np.asarray(p2p)
     if p2p.shape != (mesh_x.n_vertices,) or p2p.min() < 0 or p2p.max() >= mesh_y.n_vertices:
         raise TorchAWFTError(f"{checkpoint}: the network returned a map of shape {p2p.shape} "

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -120,6 +121,10 @@ SETTINGS_CONSTRAINTS = {
 }
 
 
+#: The settings only learned pipelines read (an axiomatic pipeline warns when they are set).
+LEARNED_ONLY = ("zoomout_start", "zoomout_feature_weight")
+
+
 @dataclass(frozen=True)
 class FmapSettings:
     """The axiomatic pipeline: a ``k × k`` map from descriptors, then optionally ZoomOut.
@@ -162,6 +167,12 @@ class FmapSettings:
 
     def __post_init__(self) -> None:
         validate(vars(self), SETTINGS_CONSTRAINTS, "FmapSettings")
+
+    def zoomout_kwargs(self) -> dict[str, Any]:
+        """The ZoomOut keywords of :func:`~torch_awft.nn.fmap_net.predict_map` /
+        ``predict_shapes`` (how a learned pipeline refines the network's map)."""
+        return {name: getattr(self, name) for name in (
+            "zoomout_to", "zoomout_step", "zoomout_samples", *LEARNED_ONLY)}
 
 
 def match_shapes(

@@ -16,7 +16,7 @@ from torch_awft.spectral._arrays import f64
 from torch_awft.spectral.neighbours import nearest_rows
 from torch_awft.spectral.operators import project
 
-__all__ = ["fmap_from_point_map", "nearest_rows", "point_map"]
+__all__ = ["aligned_rows", "fmap_from_point_map", "nearest_rows", "point_map"]
 
 
 def point_map(
@@ -48,9 +48,24 @@ def point_map(
     if ps.shape[1] < k1 or pt.shape[1] < k2:
         raise ValueError(f"C {cm.shape} needs at least ({k2}, {k1}) eigenfunctions, "
                          f"got {pt.shape[1]} (target) and {ps.shape[1]} (source)")
+    return nearest_rows(*aligned_rows(cm, ps, pt, adjoint=adjoint), method=method, dtype=dtype)
+
+
+def aligned_rows(c: NDArray, evecs_src: NDArray, evecs_tgt: NDArray, *,
+                 adjoint: bool = False) -> tuple[NDArray, NDArray]:
+    """The rows :func:`point_map` matches: (``Φ_tgt``, ``Φ_src Cᵀ``), or with ``adjoint``
+    (``Φ_tgt C``, ``Φ_src``); float64 arrays of ``C`` (k_tgt, k_src) and eigenvectors with at
+    least that many columns.
+
+    Returns
+    -------
+    query : ndarray of shape (N_tgt, k_src or k_tgt)
+    reference : ndarray of shape (N_src, same)
+    """
+    k2, k1 = c.shape
     if adjoint:
-        return nearest_rows(pt[:, :k2] @ cm, ps[:, :k1], method=method, dtype=dtype)
-    return nearest_rows(pt[:, :k2], ps[:, :k1] @ cm.T, method=method, dtype=dtype)
+        return evecs_tgt[:, :k2] @ c, evecs_src[:, :k1]
+    return evecs_tgt[:, :k2], evecs_src[:, :k1] @ c.T
 
 
 def fmap_from_point_map(

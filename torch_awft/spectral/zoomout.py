@@ -15,7 +15,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from torch_awft._progress import is_large, phase, steps
 from torch_awft.spectral._arrays import f64
-from torch_awft.spectral.pointmaps import fmap_from_point_map, nearest_rows, point_map
+from torch_awft.spectral.pointmaps import (
+    aligned_rows,
+    fmap_from_point_map,
+    nearest_rows,
+)
 
 __all__ = ["sample_vertices", "zoomout", "zoomout_energy"]
 
@@ -55,9 +59,10 @@ def zoomout(
 ]:
     """ZoomOut (Melzi et al. 2019): from ``C`` (k0, k0) up to (k_final, k_final) by ``step``.
 
-    Each iteration converts the current ``C`` to a point map (:func:`point_map`) and that map
-    back to a functional map ``step`` larger (:func:`fmap_from_point_map`); the returned point
-    map is the one of the final ``C`` (as pyFM's ``zoomout_refine(..., return_p2p=True)``).
+    Each iteration converts the current ``C`` to a point map
+    (:func:`~torch_awft.spectral.pointmaps.point_map`) and that map back to a functional map
+    ``step`` larger (:func:`fmap_from_point_map`); the returned point map is the one of the
+    final ``C`` (as pyFM's ``zoomout_refine(..., return_p2p=True)``).
 
     With ``samples`` (target vertex indices, e.g. :func:`sample_vertices`) the iterations
     compute the point map of those target vertices only and fit each ``C`` to it by
@@ -82,7 +87,8 @@ def zoomout(
     mass_tgt : ndarray of shape (N_tgt,), float
     k_final : final size (``k_final − k0`` a multiple of ``step``)
     step : size increase per iteration
-    adjoint, dtype : point-map variant and nearest-neighbour precision (:func:`point_map`)
+    adjoint, dtype : point-map variant and nearest-neighbour precision
+        (:func:`~torch_awft.spectral.pointmaps.point_map`)
     return_history : also return the point map of every iteration (the initial map first;
         with ``samples``, the maps of the sampled vertices except the last)
     samples : ndarray of shape (S,), int, optional; target vertices the iterations use
@@ -114,16 +120,17 @@ def zoomout(
             raise ValueError(f"samples must be at least k_final = {k_final} target vertices "
                              f"in [0, {pt.shape[0]}), got {idx.size}")
         pts, weights = pt[idx], mass[idx]
-    match = _point_map_step(ps, pt, mass, features_src, features_tgt, feature_weight,
-                            adjoint=adjoint, dtype=dtype)
-    sampled = slice(None) if samples is None else idx
+    fs, ft = _weighted_features(features_src, features_tgt, feature_weight, ps.shape[0],
+                                pt.shape[0])
+    ft_iter = ft if ft is None or samples is None else ft[idx]  # the rows the iterations use
+    match = _point_map_step(ps, fs, float(np.sum(mass)), adjoint=adjoint, dtype=dtype)
     history = []
     n_iter = (k_final - k1) // step
     large = is_large(max(ps.shape[0], pt.shape[0]))  # minutes on 1e5 vertices: say each step
     iterations = (steps(range(n_iter), desc=f"ZoomOut {k1} -> {k_final}", unit="iteration")
                   if large else range(n_iter))
     for _ in iterations:
-        p2p = match(cm, pts, sampled)
+        p2p = match(cm, pts, ft_iter)
         history.append(p2p)
         k1, k2 = k1 + step, k2 + step
         if weights is None:
@@ -133,39 +140,44 @@ def zoomout(
     if large:
         phase("ZoomOut: the point map of all %d target vertices among %d", pt.shape[0],
               ps.shape[0])
-    p2p = match(cm, pt, slice(None))
+    p2p = match(cm, pt, ft)
     history.append(p2p)
     if return_history:
         return cm, p2p, history
     return cm, p2p
 
 
-def _point_map_step(ps: NDArray, pt: NDArray, mass_tgt: NDArray, feat_src: ArrayLike | None,
-                    feat_tgt: ArrayLike | None, weight: float, *, adjoint: bool, dtype: type):
-    """``match(C, Φ_tgt rows, their indices) -> point map``: :func:`point_map`, or with
-    features the nearest neighbours of the stacked rows of :func:`zoomout`'s docstring."""
+def _weighted_features(feat_src: ArrayLike | None, feat_tgt: ArrayLike | None, weight: float,
+                       n_src: int, n_tgt: int) -> tuple[NDArray | None, NDArray | None]:
+    """``(α F_src, α F_tgt)`` float64, checked against the vertex counts; (None, None) for
+    α = 0 (plain ZoomOut)."""
     if not weight >= 0:
         raise ValueError(f"feature_weight must be >= 0, got {weight}")
     if weight == 0:
-        return lambda c, phi_t, rows: point_map(c, ps, phi_t, adjoint=adjoint, dtype=dtype)
+        return None, None
     if feat_src is None or feat_tgt is None:
         raise ValueError("feature_weight > 0 needs features_src and features_tgt")
     fs = weight * f64(feat_src, "features_src", 2)
     ft = weight * f64(feat_tgt, "features_tgt", 2)
-    if fs.shape[0] != ps.shape[0] or ft.shape[0] != pt.shape[0] or fs.shape[1] != ft.shape[1]:
+    if fs.shape[0] != n_src or ft.shape[0] != n_tgt or fs.shape[1] != ft.shape[1]:
         raise ValueError(f"features of shapes {fs.shape} (source), {ft.shape} (target) do not "
-                         f"fit {ps.shape[0]} source and {pt.shape[0]} target vertices")
-    area = float(np.sum(mass_tgt))
+                         f"fit {n_src} source and {n_tgt} target vertices")
+    return fs, ft
 
-    def match(c: NDArray, phi_t: NDArray, rows: slice | NDArray) -> NDArray[np.int64]:
-        k2, k1 = c.shape
-        scale = np.sqrt(area / k2)
-        if adjoint:
-            query, ref = phi_t[:, :k2] @ c, ps[:, :k1]
-        else:
-            query, ref = phi_t[:, :k2], ps[:, :k1] @ c.T
-        return nearest_rows(np.hstack([scale * query, ft[rows]]),
-                            np.hstack([scale * ref, fs]), dtype=dtype)
+
+def _point_map_step(ps: NDArray, feat_src: NDArray | None, area_tgt: float, *, adjoint: bool,
+                    dtype: type):
+    """``match(C, Φ_tgt rows, their weighted feature rows) -> point map``: the nearest
+    neighbours of :func:`~torch_awft.spectral.pointmaps.point_map`, with the features stacked
+    beside the spectral rows (scaled as in :func:`zoomout`'s docstring) when there are any."""
+
+    def match(c: NDArray, phi_t: NDArray, feat_t: NDArray | None) -> NDArray[np.int64]:
+        query, ref = aligned_rows(c, ps, phi_t, adjoint=adjoint)
+        if feat_src is None:
+            return nearest_rows(query, ref, dtype=dtype)
+        scale = np.sqrt(area_tgt / c.shape[0])
+        return nearest_rows(np.hstack([scale * query, feat_t]),
+                            np.hstack([scale * ref, feat_src]), dtype=dtype)
 
     return match
 

@@ -90,11 +90,7 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
                             inputs[name] = (s, model.eval().features(s))
                 (sx, fx), (sy, fy) = inputs[pair.x], inputs[pair.y]
                 p2p, _ = predict_shapes(model, sx, sy, zoomout=zoom, feat_x=fx, feat_y=fy,
-                                        zoomout_to=settings.zoomout_to,
-                                        zoomout_step=settings.zoomout_step,
-                                        zoomout_samples=settings.zoomout_samples,
-                                        zoomout_start=settings.zoomout_start,
-                                        zoomout_feature_weight=settings.zoomout_feature_weight)
+                                        **settings.zoomout_kwargs())
                 return p2p
 
             label = f"{model.method}+{base}"
@@ -115,14 +111,11 @@ def _map_sources(pipes, descriptors, methods, learned, bases, meshes, settings, 
 
             weights = replace(weights, orientation=0.0)
         zoom = settings.zoomout_to if "zoomout" in tokens else None
-        if zoom is not None and settings.zoomout_start is not None:
-            log.warning("%s: zoomout_start=%d is for learned maps; this pipeline's ZoomOut "
-                        "starts from its functional map (k=%d)", pipe, settings.zoomout_start,
-                        settings.k)
-        if zoom is not None and settings.zoomout_feature_weight > 0:
-            log.warning("%s: zoomout_feature_weight=%g is for learned maps (the network's "
-                        "features); this pipeline's ZoomOut aligns the bases only", pipe,
-                        settings.zoomout_feature_weight)
+        learned_only = [n for n in fmaps.LEARNED_ONLY if getattr(settings, n)]  # None/0: unset
+        for name in learned_only if zoom is not None else []:
+            log.warning("%s: %s=%s is for learned maps; this pipeline's ZoomOut starts from its "
+                        "own functional map (k=%d) and aligns the bases only", pipe, name,
+                        getattr(settings, name), settings.k)
         for desc_name in descriptors:
             if desc_name.split("[", 1)[0] not in method_labels:
                 continue
